@@ -1,0 +1,1 @@
+"""flapcosim: UVLM aerodynamics and rigid-body structure for strongly coupled free flight."""

@@ -1,0 +1,1 @@
+"""pythonfmu slave classes and their build commands."""

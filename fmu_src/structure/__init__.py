@@ -1,0 +1,1 @@
+"""The MuJoCo rigid body (the map S of the spec)."""
