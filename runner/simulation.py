@@ -1,0 +1,119 @@
+"""The outer loop: initialize both components, step n = 0 .. N-1, report each step.
+
+Stops cleanly on an orientation error, any other error or Ctrl-C: the outcome says
+which, and every step reported before it has reached the observers.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from flapcosim.conventions import LOAD_SIZE, OrientationError
+
+from .components import Component
+from .coupling import CouplingSettings, CouplingStepper, StepRecord, check_orientation, reference_scales
+
+# A structure must reproduce the requested initial state to this accuracy (MuJoCo
+# stores the attitude as a quaternion, so Euler angles round-trip to ~1e-16).
+INITIAL_STATE_TOLERANCE = 1e-9
+
+
+class Observer(Protocol):
+    def on_start(self, t0: float, state: np.ndarray, load: np.ndarray) -> None: ...
+
+    def on_step(self, record: StepRecord) -> None: ...
+
+
+@dataclass
+class RunOutcome:
+    status: str  # "ok" | "interrupted" | "error"
+    message: str
+    steps_done: int
+    capped_steps: int
+    wall_time_s: float
+    init_time_s: float
+    iterations_total: int
+    trials_total: int
+    final_state: np.ndarray | None
+    weights: np.ndarray | None
+    records: list[StepRecord] = field(default_factory=list)
+    error: BaseException | None = None
+
+    @property
+    def mean_iterations(self) -> float:
+        return self.iterations_total / self.steps_done if self.steps_done else float("nan")
+
+
+def run_coupled(
+    aero: Component,
+    structure: Component,
+    x0: np.ndarray,
+    dt: float,
+    n_steps: int,
+    settings: CouplingSettings,
+    observers: list[Observer] | tuple[Observer, ...] = (),
+    t0: float = 0.0,
+    weights: np.ndarray | None = None,
+    keep_records: bool = True,
+    terminate: bool = True,
+) -> RunOutcome:
+    """Run n_steps coupled steps of size dt from x0 at t0; never raises for a failed run."""
+    start = time.perf_counter()
+    records: list[StepRecord] = []
+    steps_done = capped = iterations_total = trials_total = 0
+    state: np.ndarray | None = None
+    status, message, error = "ok", "", None
+    init_time = 0.0
+    try:
+        x0 = np.asarray(x0, dtype=float)
+        check_orientation(x0, 0, t0, "initial state")
+        state = structure.initialize(t0, dt, np.zeros(LOAD_SIZE))
+        if not np.allclose(state, x0, rtol=INITIAL_STATE_TOLERANCE, atol=INITIAL_STATE_TOLERANCE):
+            raise ValueError(
+                f"structure {structure.name!r} did not start at the requested initial state: "
+                f"asked {np.array2string(x0, precision=6)}, got {np.array2string(state, precision=6)}"
+            )
+        # The structure owns the state: the aerodynamics starts from what it reports.
+        load = aero.initialize(t0, dt, state)
+        if weights is None:
+            weights = reference_scales(aero, structure, dt).weights()
+        stepper = CouplingStepper(aero, structure, settings, weights)
+        for observer in observers:
+            observer.on_start(t0, state, load)
+        init_time = time.perf_counter() - start
+        t = t0
+        for n in range(n_steps):
+            record = stepper.step(n, t, dt, state, load)
+            state, load, t = record.state, record.load, record.t
+            steps_done += 1
+            capped += int(record.capped)
+            iterations_total += record.iterations
+            trials_total += record.trials
+            if keep_records:
+                records.append(record)
+            for observer in observers:
+                observer.on_step(record)
+    except KeyboardInterrupt:
+        status, message = "interrupted", f"interrupted by the user after {steps_done} steps"
+    except OrientationError as exc:
+        status, message, error = "error", f"orientation guard stopped the run: {exc}", exc
+    except Exception as exc:  # the run reports, the caller decides whether to re-raise
+        status, message, error = "error", f"{type(exc).__name__}: {exc}", exc
+    finally:
+        if terminate:
+            for component in (aero, structure):
+                try:
+                    component.terminate()
+                except Exception as exc:  # a failing terminate must not hide the run's result
+                    if status == "ok":
+                        status, message, error = "error", f"terminate {component.name}: {exc}", exc
+    return RunOutcome(
+        status=status, message=message, steps_done=steps_done, capped_steps=capped,
+        wall_time_s=time.perf_counter() - start, init_time_s=init_time,
+        iterations_total=iterations_total, trials_total=trials_total,
+        final_state=None if state is None else np.array(state), weights=weights,
+        records=records, error=error,
+    )
