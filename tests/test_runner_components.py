@@ -97,6 +97,7 @@ class RunnerTestPointMass(Fmi2Slave):
         self.mass = 1.0
         self.inertia = np.zeros(6)
         self.dt = 0.1
+        self.gravity = 9.80665
         for i, n in enumerate(LOADS):
             self.register_variable(Real(n, causality=Fmi2Causality.input, start=0.0,
                                         getter=lambda i=i: float(self.load[i]),
@@ -113,6 +114,8 @@ class RunnerTestPointMass(Fmi2Slave):
             self.register_variable(Real(f"inertia.{n}", getter=lambda i=i: float(self.inertia[i]),
                                         setter=lambda v, i=i: self.inertia.__setitem__(i, v), **par))
         self.register_variable(Real("dt", getter=lambda: self.dt, setter=lambda v: setattr(self, "dt", v), **par))
+        self.register_variable(Real("gravity", getter=lambda: self.gravity,
+                                    setter=lambda v: setattr(self, "gravity", v), **par))
 
     def exit_initialization_mode(self):
         self.x[:] = self.x0
@@ -120,7 +123,8 @@ class RunnerTestPointMass(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         dt = step_size
-        a = self.load[0:3] / self.mass
+        # Gravity belongs to the structure (spec): Earth z is down.
+        a = self.load[0:3] / self.mass + np.array([0.0, 0.0, self.gravity])
         alpha = self.load[3:6] / self.inertia_mean
         x = self.x.copy()
         self.x[0:3] = x[0:3] + x[6:9] * dt + 0.5 * a * dt * dt
@@ -149,7 +153,7 @@ from flapcosim.conventions import LOAD_PORT_NAMES, STATE_PORT_NAMES
 fmu_path = sys.argv[1]
 x0 = make_state(p=(0.0, 0.0, -1.0), v=(1.0, 0.0, 0.5))
 params = {n.replace("state.", "initial."): float(v) for n, v in zip(STATE_PORT_NAMES, x0)}
-params.update({"mass": 2.0, "inertia.xx": 0.05, "inertia.yy": 0.05, "inertia.zz": 0.05, "dt": 0.01})
+params.update({"mass": 2.0, "inertia.xx": 0.05, "inertia.yy": 0.05, "inertia.zz": 0.05, "dt": 0.01, "gravity": 0.0})
 result = {}
 
 def fmu_structure():
@@ -189,9 +193,8 @@ os._exit(0)
 '''
 
 
-@pytest.fixture(scope="module")
-def point_mass_fmu(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("pm_fmu")
+def build_point_mass_fmu(folder: Path) -> Path:
+    """Build the point-mass test FMU into folder (pythonfmu, with rollback)."""
     script = folder / "runner_test_point_mass.py"
     script.write_text(textwrap.dedent(POINT_MASS_SLAVE))
     build = subprocess.run(
@@ -202,6 +205,11 @@ def point_mass_fmu(tmp_path_factory) -> Path:
     fmus = list(folder.glob("*.fmu"))
     assert len(fmus) == 1, build.stdout + build.stderr
     return fmus[0]
+
+
+@pytest.fixture(scope="module")
+def point_mass_fmu(tmp_path_factory) -> Path:
+    return build_point_mass_fmu(tmp_path_factory.mktemp("pm_fmu"))
 
 
 def test_fmu_adapter_runs_the_coupling_bit_identically_to_in_process(point_mass_fmu: Path) -> None:

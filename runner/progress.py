@@ -1,0 +1,79 @@
+"""A plain-stderr progress bar for long runs: steps done, mean K, time left."""
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+import numpy as np
+
+from .coupling import StepRecord
+
+
+class ProgressBar:
+    """Observer that redraws one stderr line at most every `interval_s` seconds."""
+
+    def __init__(self, total_steps: int, stream: TextIO | None = None, interval_s: float = 0.25, width: int = 30) -> None:
+        self.total = max(int(total_steps), 1)
+        self.stream = stream if stream is not None else sys.stderr
+        self.interval_s = interval_s
+        self.width = width
+        self.done = 0
+        self.iterations = 0
+        self.capped = 0
+        self._start = time.perf_counter()
+        self._last_draw = -np.inf
+        self._drawn = False
+
+    def on_start(self, t0: float, state: np.ndarray, load: np.ndarray) -> None:
+        self._start = time.perf_counter()
+
+    def on_step(self, record: StepRecord) -> None:
+        self.done += 1
+        self.iterations += record.iterations
+        self.capped += int(record.capped)
+        now = time.perf_counter()
+        if now - self._last_draw >= self.interval_s or self.done == self.total:
+            self._last_draw = now
+            self.draw(now)
+
+    def line(self, now: float | None = None) -> str:
+        now = time.perf_counter() if now is None else now
+        elapsed = now - self._start
+        fraction = self.done / self.total
+        filled = int(round(self.width * fraction))
+        left = elapsed / self.done * (self.total - self.done) if self.done else float("nan")
+        mean_k = self.iterations / self.done if self.done else float("nan")
+        capped = f"  capped {self.capped}" if self.capped else ""
+        return (
+            f"[{'#' * filled}{'.' * (self.width - filled)}] {self.done}/{self.total} steps"
+            f"  mean K {mean_k:.2f}{capped}  elapsed {_clock(elapsed)}  left {_clock(left)}"
+        )
+
+    def draw(self, now: float | None = None) -> None:
+        self.stream.write("\r" + self.line(now) + "\x1b[K")
+        self.stream.flush()
+        self._drawn = True
+
+    def interject(self, text: str) -> None:
+        """Print a message on its own line without garbling the bar."""
+        if self._drawn:
+            self.stream.write("\r\x1b[K")
+        self.stream.write(text.rstrip("\n") + "\n")
+        if self._drawn:
+            self.stream.write(self.line())
+        self.stream.flush()
+
+    def finish(self) -> None:
+        if self._drawn:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._drawn = False
+
+
+def _clock(seconds: float) -> str:
+    if not np.isfinite(seconds):
+        return "--:--"
+    minutes, secs = divmod(int(round(seconds)), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}:{minutes:02d}:{secs:02d}" if hours else f"{minutes:02d}:{secs:02d}"

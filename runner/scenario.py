@@ -1,0 +1,335 @@
+"""Scenario files (TOML): what to fly, for how long, coupled how, through which components.
+
+    [scenario]
+    name = "default flapper"          # optional, default: the file's stem
+    vehicle = "flapper.toml"          # vehicle file, relative to this file
+    dt = 0.002                        # coupling step [s]
+    duration = 1.0                    # simulated time [s]
+    output = "results/default"        # optional, relative to the working directory
+
+    [initial]                         # Earth axes (x north, y east, z down), all optional
+    position = [0.0, 0.0, 0.0]        # CG position [m]
+    euler_deg = [0.0, 0.0, 0.0]       # roll, pitch, yaw (intrinsic z-y-x) [deg]
+    velocity = [3.0, 0.0, 0.0]        # CG velocity [m/s]
+    omega = [0.0, 0.0, 0.0]           # angular velocity, Earth axes [rad/s]
+
+    [coupling]                        # all optional (spec defaults)
+    mode = "strong"                   # strong | loose
+    accelerator = "aitken"            # aitken | constant
+    eps_rel = 1e-6, eps_abs = 1e-10, lambda_init = 0.5, eps_div = 1e-20, k_max = 20
+
+    [structure]
+    kind = "mujoco_fmu"               # mujoco (in process) | mujoco_fmu | c_fmu | path/to/any.fmu
+    fmu = "..."                       # optional explicit FMU path for mujoco_fmu / c_fmu
+    substeps = 1                      # MuJoCo steps per dt
+
+    [aerodynamics]
+    kind = "fmu"                      # fmu | in_process
+    fmu = "..."                       # optional explicit FMU path
+
+Relative FMU paths resolve against the scenario file's folder.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flapcosim.conventions import make_state
+
+from .coupling import ACCELERATORS, MODES, CouplingSettings
+
+STRUCTURE_KINDS = ("mujoco", "mujoco_fmu", "c_fmu")
+AERO_KINDS = ("fmu", "in_process")
+# A run of more steps than this is almost certainly a unit mistake in dt or duration.
+MAX_STEPS = 10_000_000
+
+
+class ScenarioError(ValueError):
+    """A scenario file is missing, malformed, or holds a bad value (named in the message)."""
+
+
+@dataclass(frozen=True)
+class StructureChoice:
+    kind: str  # "mujoco" | "mujoco_fmu" | "c_fmu" | "fmu" (any structural FMU at `fmu`)
+    fmu: Path | None = None
+    substeps: int = 1
+
+    @property
+    def in_process(self) -> bool:
+        return self.kind == "mujoco"
+
+
+@dataclass(frozen=True)
+class AeroChoice:
+    kind: str  # "fmu" | "in_process"
+    fmu: Path | None = None
+
+    @property
+    def in_process(self) -> bool:
+        return self.kind == "in_process"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    source: Path | None
+    vehicle: Path
+    dt: float
+    duration: float
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    euler_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    omega: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    coupling: CouplingSettings = field(default_factory=CouplingSettings)
+    structure: StructureChoice = field(default_factory=lambda: StructureChoice("mujoco"))
+    aero: AeroChoice = field(default_factory=lambda: AeroChoice("in_process"))
+    output: Path | None = None
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration / self.dt))
+
+    def initial_state(self) -> np.ndarray:
+        """x0 = (p, θ, v, ω), Earth axes, θ in radians."""
+        return make_state(p=self.position, theta=np.radians(self.euler_deg), v=self.velocity, omega=self.omega)
+
+    def output_dir(self) -> Path:
+        return self.output if self.output is not None else Path("results") / _slug(self.name)
+
+    def with_overrides(
+        self,
+        mode: str | None = None,
+        structure: str | None = None,
+        aero: str | None = None,
+        output: str | Path | None = None,
+    ) -> "Scenario":
+        """Command-line overrides, checked like the file's own fields."""
+        where = "command line"
+        result = self
+        if mode is not None:
+            result = replace(result, coupling=_coupling_settings({**self.coupling.as_dict(), "mode": mode}, where))
+        if structure is not None:
+            result = replace(result, structure=_structure_choice(structure, None, self.structure.substeps, Path.cwd(), where, "--structure"))
+        if aero is not None:
+            if aero not in AERO_KINDS:
+                raise ScenarioError(f"{where}: --aero = {aero!r} is not one of {', '.join(AERO_KINDS)}")
+            result = replace(result, aero=AeroChoice(aero, self.aero.fmu if aero == "fmu" else None))
+        if output is not None:
+            result = replace(result, output=Path(output))
+        return result
+
+    def describe(self) -> dict[str, Any]:
+        """The settings as plain data (for the run summary)."""
+        return {
+            "name": self.name,
+            "source": str(self.source) if self.source else None,
+            "vehicle": str(self.vehicle),
+            "dt": self.dt,
+            "duration": self.duration,
+            "steps": self.n_steps,
+            "initial": {
+                "position": list(self.position), "euler_deg": list(self.euler_deg),
+                "velocity": list(self.velocity), "omega": list(self.omega),
+            },
+            "coupling": self.coupling.as_dict(),
+            "structure": {"kind": self.structure.kind, "fmu": str(self.structure.fmu) if self.structure.fmu else None,
+                          "substeps": self.structure.substeps},
+            "aerodynamics": {"kind": self.aero.kind, "fmu": str(self.aero.fmu) if self.aero.fmu else None},
+            "output": str(self.output_dir()),
+        }
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name).strip("_") or "run"
+
+
+# ---------------------------------------------------------------------------------------
+# field readers: each error names the file, the field and the value
+# ---------------------------------------------------------------------------------------
+class _Table:
+    def __init__(self, data: dict[str, Any], where: str, section: str) -> None:
+        self.data = data
+        self.where = where
+        self.section = section
+        self.used: set[str] = set()
+
+    def field(self, key: str) -> str:
+        return f"[{self.section}] {key}"
+
+    def error(self, key: str, message: str) -> ScenarioError:
+        return ScenarioError(f"{self.where}: {self.field(key)}: {message}")
+
+    def get(self, key: str, default: Any = ...) -> Any:
+        self.used.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise ScenarioError(f"{self.where}: missing required field {self.field(key)}")
+            return default
+        return self.data[key]
+
+    def number(self, key: str, default: Any = ..., positive: bool = False) -> float:
+        value = self.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise self.error(key, f"{value!r} is not a finite number")
+        if positive and value <= 0.0:
+            raise self.error(key, f"{value!r} must be > 0")
+        return float(value)
+
+    def vector3(self, key: str) -> tuple[float, float, float]:
+        value = self.get(key, [0.0, 0.0, 0.0])
+        if (
+            not isinstance(value, list) or len(value) != 3
+            or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) for v in value)
+        ):
+            raise self.error(key, f"{value!r} is not a list of 3 finite numbers")
+        return (float(value[0]), float(value[1]), float(value[2]))
+
+    def string(self, key: str, default: Any = ...) -> str:
+        value = self.get(key, default)
+        if value is not None and not isinstance(value, str):
+            raise self.error(key, f"{value!r} is not a string")
+        return value
+
+    def finish(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise ScenarioError(
+                f"{self.where}: unknown field(s) {', '.join(self.field(k) for k in unknown)} "
+                f"(known: {', '.join(sorted(self.used))})"
+            )
+
+
+def _section(data: dict[str, Any], name: str, where: str, required: bool = False) -> _Table:
+    if name not in data:
+        if required:
+            raise ScenarioError(f"{where}: missing required section [{name}]")
+        return _Table({}, where, name)
+    value = data[name]
+    if not isinstance(value, dict):
+        raise ScenarioError(f"{where}: [{name}] must be a table, got {value!r}")
+    return _Table(value, where, name)
+
+
+def _coupling_settings(values: dict[str, Any], where: str) -> CouplingSettings:
+    try:
+        return CouplingSettings(**values)
+    except ValueError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
+
+
+def _structure_choice(kind: str, fmu: str | None, substeps: int, base: Path, where: str, field_name: str) -> StructureChoice:
+    if kind in STRUCTURE_KINDS:
+        path = None if fmu is None else _resolve(fmu, base)
+        if kind == "mujoco" and path is not None:
+            raise ScenarioError(f"{where}: [structure] fmu = {fmu!r} makes no sense with kind = 'mujoco' (in process)")
+        return StructureChoice(kind, path, substeps)
+    if kind.endswith(".fmu"):
+        path = _resolve(kind, base)
+        if not path.is_file():
+            raise ScenarioError(f"{where}: {field_name} = {kind!r}: no such FMU file ({path})")
+        return StructureChoice("fmu", path, substeps)
+    raise ScenarioError(
+        f"{where}: {field_name} = {kind!r} is neither one of {', '.join(STRUCTURE_KINDS)} nor a path to a .fmu file"
+    )
+
+
+def _resolve(path: str, base: Path) -> Path:
+    candidate = Path(path).expanduser()
+    return candidate if candidate.is_absolute() else (base / candidate).resolve()
+
+
+def parse_scenario(data: dict[str, Any], source: Path | None = None) -> Scenario:
+    """A Scenario from parsed TOML data; `source` names the file in errors and anchors relative paths."""
+    where = str(source) if source else "<scenario>"
+    base = source.parent if source else Path.cwd()
+    known_sections = {"scenario", "initial", "coupling", "structure", "aerodynamics"}
+    unknown = sorted(set(data) - known_sections)
+    if unknown:
+        raise ScenarioError(f"{where}: unknown section(s) {', '.join(f'[{u}]' for u in unknown)} (known: {', '.join(sorted(known_sections))})")
+
+    top = _section(data, "scenario", where, required=True)
+    name = top.string("name", source.stem if source else "scenario")
+    vehicle_text = top.string("vehicle")
+    vehicle = _resolve(vehicle_text, base)
+    if not vehicle.is_file():
+        raise ScenarioError(f"{where}: [scenario] vehicle = {vehicle_text!r}: no such file ({vehicle})")
+    dt = top.number("dt", positive=True)
+    duration = top.number("duration", positive=True)
+    if duration / dt > MAX_STEPS:
+        raise ScenarioError(f"{where}: [scenario] duration = {duration!r} s at dt = {dt!r} s is over {MAX_STEPS} steps")
+    if duration < dt * (1 - 1e-9):
+        raise ScenarioError(f"{where}: [scenario] duration = {duration!r} s is shorter than one step dt = {dt!r} s")
+    steps = duration / dt
+    if abs(steps - round(steps)) > 1e-6 * steps:
+        raise ScenarioError(f"{where}: [scenario] duration = {duration!r} s is not a whole number of steps of dt = {dt!r} s")
+    output_text = top.string("output", None)
+    top.finish()
+
+    initial = _section(data, "initial", where)
+    position, euler_deg = initial.vector3("position"), initial.vector3("euler_deg")
+    velocity, omega = initial.vector3("velocity"), initial.vector3("omega")
+    for i, angle in enumerate(euler_deg):
+        if not (-180.0 < angle <= 180.0) or (i == 1 and abs(angle) >= 90.0):
+            raise initial.error("euler_deg", f"{list(euler_deg)!r}: angles must lie in (-180, 180] and pitch in (-90, 90)")
+    initial.finish()
+
+    coupling_table = _section(data, "coupling", where)
+    defaults = CouplingSettings()
+    values: dict[str, Any] = {}
+    for key in ("mode", "accelerator"):
+        values[key] = coupling_table.string(key, getattr(defaults, key))
+    for key in ("eps_rel", "eps_abs", "lambda_init", "eps_div"):
+        values[key] = coupling_table.number(key, getattr(defaults, key))
+    k_max = coupling_table.get("k_max", defaults.k_max)
+    if isinstance(k_max, bool) or not isinstance(k_max, int) or k_max < 0:
+        raise coupling_table.error("k_max", f"{k_max!r} must be an integer >= 0")
+    values["k_max"] = k_max
+    if values["mode"] not in MODES:
+        raise coupling_table.error("mode", f"{values['mode']!r} is not one of {', '.join(MODES)}")
+    if values["accelerator"] not in ACCELERATORS:
+        raise coupling_table.error("accelerator", f"{values['accelerator']!r} is not one of {', '.join(ACCELERATORS)}")
+    coupling_table.finish()
+    coupling = _coupling_settings(values, where)
+
+    structure_table = _section(data, "structure", where)
+    kind = structure_table.string("kind", "mujoco")
+    fmu = structure_table.string("fmu", None)
+    substeps = structure_table.get("substeps", 1)
+    if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+        raise structure_table.error("substeps", f"{substeps!r} must be an integer >= 1")
+    structure_table.finish()
+    structure = _structure_choice(kind, fmu, substeps, base, where, "[structure] kind")
+
+    aero_table = _section(data, "aerodynamics", where)
+    aero_kind = aero_table.string("kind", "in_process")
+    if aero_kind not in AERO_KINDS:
+        raise aero_table.error("kind", f"{aero_kind!r} is not one of {', '.join(AERO_KINDS)}")
+    aero_fmu = aero_table.string("fmu", None)
+    if aero_fmu is not None and aero_kind != "fmu":
+        raise aero_table.error("fmu", f"{aero_fmu!r} given but kind = {aero_kind!r}")
+    aero_table.finish()
+    aero = AeroChoice(aero_kind, None if aero_fmu is None else _resolve(aero_fmu, base))
+
+    return Scenario(
+        name=name, source=source, vehicle=vehicle, dt=dt, duration=duration,
+        position=position, euler_deg=euler_deg, velocity=velocity, omega=omega,
+        coupling=coupling, structure=structure, aero=aero,
+        output=None if output_text is None else Path(output_text),
+    )
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"scenario file not found: {path}")
+    try:
+        with path.open("rb") as handle:
+            data = tomllib.load(handle)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    return parse_scenario(data, path.resolve())

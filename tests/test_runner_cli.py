@@ -1,0 +1,109 @@
+"""The `flapcosim` command end to end (subprocesses: the CLI may end with os._exit)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from flapcosim_runner.cli import main
+from flapcosim_runner.results import read_time_history
+
+from test_runner_components import build_point_mass_fmu
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+FLAPCOSIM = [sys.executable, "-c", "import sys; from flapcosim_runner.cli import main; sys.exit(main())"]
+
+SCENARIO = f"""
+[scenario]
+vehicle = "{MODELS / 'glider.toml'}"
+dt = 0.005
+duration = 0.02
+[initial]
+velocity = [8.0, 0.0, 0.0]
+euler_deg = [0.0, 2.0, 0.0]
+[structure]
+kind = "mujoco"
+[aerodynamics]
+kind = "in_process"
+"""
+
+
+def flapcosim(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
+    return subprocess.run([*FLAPCOSIM, *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture
+def scenario_file(tmp_path: Path) -> Path:
+    path = tmp_path / "short_glide.toml"
+    path.write_text(SCENARIO)
+    return path
+
+
+def test_bad_scenario_exits_2_naming_the_field(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(SCENARIO.replace("dt = 0.005", "dt = 0"))
+    assert main(["run", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "[scenario] dt: 0 must be > 0" in err and str(path) in err
+    assert main(["run", str(tmp_path / "absent.toml")]) == 2
+
+
+def test_plot_of_missing_folder_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    assert main(["plot", str(tmp_path / "nothing")]) == 2
+    assert "no time_history.csv" in capsys.readouterr().err
+
+
+def test_in_process_run_writes_everything(scenario_file: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    run = flapcosim("run", str(scenario_file), "--out", str(out))
+    assert run.returncode == 0, run.stderr
+    assert "ok: 4/4 steps" in run.stderr and "steps  mean K" in run.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "ok" and summary["steps_done"] == 4 and summary["capped_steps"] == 0
+    assert summary["components"]["structure"].startswith("in process")
+    data = read_time_history(out)
+    assert list(data["step"]) == [0, 1, 2, 3, 4]
+    assert all(k >= 1 for k in data["K"][1:])
+    for name in ("trajectory.png", "attitude.png", "loads.png", "iterations.png"):
+        assert (out / name).stat().st_size > 1000
+    (out / "loads.png").unlink()
+    replot = flapcosim("plot", str(out))
+    assert replot.returncode == 0 and (out / "loads.png").is_file()
+
+
+def test_quiet_loose_run(scenario_file: Path, tmp_path: Path) -> None:
+    out = tmp_path / "loose"
+    run = flapcosim("run", str(scenario_file), "--out", str(out), "--mode", "loose", "--quiet", "--no-plots")
+    assert run.returncode == 0, run.stderr
+    assert run.stderr == ""
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["scenario"]["coupling"]["mode"] == "loose" and summary["mean_K"] == 0.0
+    assert not (out / "trajectory.png").exists()
+
+
+def test_structural_fmu_swapped_on_the_command_line(scenario_file: Path, tmp_path: Path) -> None:
+    # A structural FMU the runner has never seen (built here), chosen with --structure.
+    (tmp_path / "fmu").mkdir()
+    fmu = build_point_mass_fmu(tmp_path / "fmu")
+    out = tmp_path / "swap"
+    run = flapcosim("run", str(scenario_file), "--out", str(out), "--structure", str(fmu), "--no-plots")
+    assert run.returncode == 0, run.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "ok" and summary["steps_done"] == 4
+    assert summary["components"]["structure"] == f"FMU {fmu}"
+    assert summary["wall_time_total_s"]["fmi"] > 0.0
+    # m and Ī came from the vehicle file (the FMU has no diag outputs): D is finite.
+    assert all(w > 0 for w in summary["D_weights"])
+
+
+def test_missing_default_fmu_is_reported(scenario_file: Path, tmp_path: Path) -> None:
+    out = tmp_path / "nofmu"
+    env_free = dict(**{k: v for k, v in __import__("os").environ.items()}, FLAPCOSIM_FMU_DIR=str(tmp_path / "empty"))
+    run = subprocess.run(
+        [*FLAPCOSIM, "run", str(scenario_file), "--out", str(out), "--aero-fmu", str(tmp_path / "none.fmu")],
+        capture_output=True, text=True, timeout=600, env=env_free,
+    )
+    assert run.returncode == 2 and "--aero-fmu" in run.stderr and "no such file" in run.stderr
