@@ -1,0 +1,164 @@
+"""pythonfmu base class shared by the MuJoCo structural FMUs (ports, parameters, rollback).
+
+Value references (pythonfmu numbers them in registration order; the C FMU mirrors them):
+    0-5    inputs   load.F[1..3], load.M[1..3]          wrench about the CG, Earth axes, no gravity
+    6-17   outputs  state.p/theta/v/omega[1..3]         the spec's 12-vector, Earth axes
+    18-19  outputs  diag.mass, diag.inertia_mean        m and trace(J)/3, for the master's D
+    20     mass; 21-26 inertia.xx, .yy, .zz, .xy, .xz, .yz (tensor entries, body axes, about the CG)
+    27     dt; 28 substeps (Integer)
+    29-40  initial.p/theta/v/omega[1..3]                initial 12-vector
+    41     vehicle_file (String; empty = use the numbers above)
+
+pythonfmu 0.7 turns a Python exception into fmi2Fatal and a `False` from do_step into
+fmi2Discard; exitInitializationMode's return value is ignored. So nothing may raise:
+errors are logged with status error, and do_step returns False (fmi2Discard) while the
+component is unusable. Invalid parameters make the outputs NaN as well.
+"""
+from __future__ import annotations
+
+import math
+import traceback
+from typing import Any
+
+import numpy as np
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Initial, Fmi2Status
+
+from flapcosim.conventions import LOAD_PORT_NAMES, STATE_PORT_NAMES
+from flapcosim.structure.mass_properties import inertia_from_components, mean_principal_inertia
+from flapcosim.structure.mujoco_component import MujocoComponent
+
+INERTIA_NAMES = ("xx", "yy", "zz", "xy", "xz", "yz")
+INITIAL_PORT_NAMES = tuple(n.replace("state.", "initial.") for n in STATE_PORT_NAMES)
+# Relative mismatch tolerated between the communication step and dt: the master
+# passes dt itself, so anything beyond round-off is a configuration error.
+_STEP_RTOL = 1e-9
+
+
+class StructureSlave(Fmi2Slave):
+    """Abstract: a subclass implements `_make_component(mass, inertia, dt, substeps, x0)`."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._load = np.zeros(6)
+        self._out = np.zeros(12)
+        self._diag = np.zeros(2)
+        self.mass = 1.0
+        self._inertia = np.array([0.1, 0.2, 0.25, 0.0, 0.0, 0.0])
+        self.dt = 0.01
+        self.substeps = 1
+        self._x0 = np.zeros(12)
+        self.vehicle_file = ""
+        self._component: MujocoComponent | None = None
+        self._error: str | None = None
+        self._diag[:] = (self.mass, float(np.sum(self._inertia[:3]) / 3.0))
+        self._register_ports()
+
+    # --- registration (cheap: no MuJoCo model is built here) ----------------------------
+    def _register_ports(self) -> None:
+        def array_var(name: str, arr: np.ndarray, i: int, **kw: Any) -> Real:
+            return Real(name, getter=lambda: float(arr[i]), setter=lambda v: arr.__setitem__(i, v), **kw)
+
+        for i, name in enumerate(LOAD_PORT_NAMES):
+            self.register_variable(array_var(name, self._load, i, causality=Fmi2Causality.input, start=0.0))
+        for i, name in enumerate(STATE_PORT_NAMES):
+            self.register_variable(array_var(name, self._out, i, causality=Fmi2Causality.output, initial=Fmi2Initial.exact))
+        for i, name in enumerate(("diag.mass", "diag.inertia_mean")):
+            self.register_variable(array_var(name, self._diag, i, causality=Fmi2Causality.output, initial=Fmi2Initial.exact))
+        par = dict(causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed)
+        self.register_variable(Real("mass", getter=lambda: self.mass, setter=lambda v: setattr(self, "mass", v), **par))
+        for i, comp in enumerate(INERTIA_NAMES):
+            self.register_variable(array_var(f"inertia.{comp}", self._inertia, i, **par))
+        self.register_variable(Real("dt", getter=lambda: self.dt, setter=lambda v: setattr(self, "dt", v), **par))
+        self.register_variable(
+            Integer("substeps", getter=lambda: self.substeps, setter=lambda v: setattr(self, "substeps", v), **par)
+        )
+        for i, name in enumerate(INITIAL_PORT_NAMES):
+            self.register_variable(array_var(name, self._x0, i, **par))
+        self.register_variable(
+            String("vehicle_file", getter=lambda: self.vehicle_file, setter=lambda v: setattr(self, "vehicle_file", v), **par)
+        )
+
+    def _make_component(self, mass: float, inertia: np.ndarray, dt: float, substeps: int, x0: np.ndarray) -> MujocoComponent:
+        raise NotImplementedError
+
+    # --- lifecycle -----------------------------------------------------------------------------
+    def _fail(self, message: str) -> bool:
+        self.log(message, Fmi2Status.error)
+        return False
+
+    def exit_initialization_mode(self) -> None:
+        try:
+            mass, inertia = self._mass_properties()
+            self._component = self._make_component(mass, inertia, self.dt, self.substeps, self._x0.copy())
+            self._out[:] = self._component.state()
+            self._diag[:] = (self._component.mass, mean_principal_inertia(self._component.inertia_body))
+            self._error = None
+        except Exception as exc:  # noqa: BLE001 - every failure must become a logged error, not fmi2Fatal
+            self._component = None
+            self._error = f"{self.instance_name}: invalid parameters: {exc}"
+            self._out[:] = np.nan
+            self._diag[:] = np.nan
+            self._fail(self._error)
+
+    def _mass_properties(self) -> tuple[float, np.ndarray]:
+        if self.vehicle_file:
+            try:
+                from flapcosim.aerodynamics.vehicle import load_vehicle  # the lead's module; imported late
+            except ImportError as exc:
+                raise ValueError(f"vehicle_file {self.vehicle_file!r}: cannot import the vehicle reader: {exc}") from exc
+
+            try:
+                props = load_vehicle(self.vehicle_file).mass_properties
+            except Exception as exc:  # noqa: BLE001 - re-raised with the file named
+                raise ValueError(f"vehicle_file {self.vehicle_file!r}: {exc}") from exc
+            return float(props.mass), np.asarray(props.inertia_body, dtype=float)
+        return float(self.mass), inertia_from_components(*self._inertia)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        try:
+            if self._component is None:
+                return self._fail(self._error or f"{self.instance_name}: doStep before exitInitializationMode")
+            dt = self._component.dt
+            if not (math.isfinite(step_size) and abs(step_size - dt) <= _STEP_RTOL * dt):
+                return self._fail(
+                    f"{self.instance_name}: communication step size {step_size!r} s differs from the FMU's "
+                    f"dt = {dt!r} s; set the parameter dt to the master's step"
+                )
+            if not np.all(np.isfinite(self._load)):
+                return self._fail(f"{self.instance_name}: non-finite wrench (F, M) = {self._load.tolist()!r} at t = {current_time!r}")
+            self._out[:] = self._component.step(self._load)
+            return True
+        except Exception as exc:  # noqa: BLE001 - see the module docstring
+            return self._fail(f"{self.instance_name}: doStep failed: {exc!r}\n{traceback.format_exc()}")
+
+    # --- rollback -------------------------------------------------------------------------------
+    def _get_fmu_state(self) -> dict[str, np.ndarray]:
+        native = self._component.save() if self._component is not None else np.empty(0)
+        state = {"native": native, "load": self._load.copy(), "out": self._out.copy()}
+        for arr in state.values():
+            arr.flags.writeable = False  # a snapshot is restored many times: catch any aliasing
+        return state
+
+    def _set_fmu_state(self, state: dict[str, np.ndarray]) -> None:
+        if self._component is None:
+            self.log(f"{self.instance_name}: setFMUstate on an uninitialised instance ignored", Fmi2Status.error)
+            return
+        # Copy OUT of the snapshot: it will be restored again for the next trial.
+        self._component.restore(state["native"])
+        np.copyto(self._load, state["load"])
+        np.copyto(self._out, state["out"])
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict[str, np.ndarray]) -> bytes:
+        # Flat float64 with a length header: no pickle, so deserialising is safe.
+        native = np.asarray(state["native"], dtype=float)
+        return np.concatenate(([float(native.size)], native, state["load"], state["out"])).tobytes()
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> dict[str, np.ndarray]:
+        flat = np.frombuffer(bytes(data), dtype=float)
+        n = int(flat[0])
+        if flat.size != 1 + n + 18:
+            raise ValueError(f"serialized structure state has {flat.size} numbers, expected {1 + n + 18}")
+        return {"native": flat[1 : 1 + n].copy(), "load": flat[1 + n : 7 + n].copy(), "out": flat[7 + n :].copy()}
