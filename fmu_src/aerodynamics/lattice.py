@@ -1,0 +1,91 @@
+"""Vortex segments of ring lattices, their images, and induced velocities.
+
+A lattice of vertex grid (m + 1, ns + 1, 3) with ring strengths (m, ns) is a set of
+unique straight segments: span-wise legs (row i, strength Gamma_i - Gamma_{i-1})
+and chord-wise legs (column j, strength Gamma_{j-1} - Gamma_j, front to back).
+Sharing legs between neighbouring rings halves the Biot-Savart work.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flapcosim.aerodynamics import kernels
+
+# Lamb-Oseen/Squire core growth: r_c^2 = r_0^2 + 4 * 1.25643 * delta * nu * age
+_OSEEN = 1.25643
+
+
+@dataclass(frozen=True)
+class Segments:
+    start: np.ndarray  # (S, 3)
+    end: np.ndarray  # (S, 3)
+    strength: np.ndarray  # (S,)
+    core2: np.ndarray  # (S,) squared core radius
+
+    @staticmethod
+    def concat(parts: list["Segments"]) -> "Segments":
+        parts = [p for p in parts if p.strength.size]
+        if not parts:
+            return Segments(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+        return Segments(
+            np.concatenate([p.start for p in parts]),
+            np.concatenate([p.end for p in parts]),
+            np.concatenate([p.strength for p in parts]),
+            np.concatenate([p.core2 for p in parts]),
+        )
+
+    def image(self, affine: tuple[np.ndarray, np.ndarray]) -> "Segments":
+        """Mirror image in a plane (r' = Q r + d): reflected geometry, reversed strength."""
+        q, d = affine
+        return Segments(self.start @ q.T + d, self.end @ q.T + d, -self.strength, self.core2)
+
+    def velocity_at(self, points: np.ndarray) -> np.ndarray:
+        points = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
+        if self.strength.size == 0 or points.shape[0] == 0:
+            return np.zeros_like(points)
+        a = np.ascontiguousarray(self.start.T)
+        b = np.ascontiguousarray(self.end.T)
+        return kernels.induced_velocity(points, a[0], a[1], a[2], b[0], b[1], b[2], self.strength, self.core2)
+
+
+def grid_segments(grid: np.ndarray, gamma: np.ndarray, row_core2: np.ndarray) -> Segments:
+    """Unique segments of a lattice; row_core2 (m + 1,) is the squared core of each
+    vertex row (chord-wise legs take the mean of their two rows)."""
+    m, ns = gamma.shape
+    padded_rows = np.zeros((m + 2, ns))
+    padded_rows[1:-1] = gamma
+    span_strength = np.diff(padded_rows, axis=0)  # (m + 1, ns)
+    padded_cols = np.zeros((m, ns + 2))
+    padded_cols[:, 1:-1] = gamma
+    chord_strength = -np.diff(padded_cols, axis=1)  # (m, ns + 1)
+    span_core = np.broadcast_to(row_core2[:, None], (m + 1, ns))
+    chord_core = np.broadcast_to(0.5 * (row_core2[:-1] + row_core2[1:])[:, None], (m, ns + 1))
+    return Segments(
+        start=np.concatenate([grid[:, :-1].reshape(-1, 3), grid[:-1, :].reshape(-1, 3)]),
+        end=np.concatenate([grid[:, 1:].reshape(-1, 3), grid[1:, :].reshape(-1, 3)]),
+        strength=np.concatenate([span_strength.ravel(), chord_strength.ravel()]),
+        core2=np.concatenate([span_core.ravel(), chord_core.ravel()]),
+    )
+
+
+def wake_row_core2(core_radius: float, n_rows: int, dt: float, viscosity: float, growth: float) -> np.ndarray:
+    """Squared core radius of each wake vertex row; row k is k steps old."""
+    age = np.arange(n_rows) * dt
+    return core_radius**2 + 4.0 * _OSEEN * growth * viscosity * age
+
+
+def ground_image_affine(state: np.ndarray, rotation: np.ndarray, plane_z: float) -> tuple[np.ndarray, np.ndarray]:
+    """Body-axes affine map r -> Q r + d of the mirror image in the Earth plane z = plane_z."""
+    mirror = np.diag([1.0, 1.0, -1.0])
+    p = state[0:3]
+    q = rotation.T @ mirror @ rotation
+    d = rotation.T @ (mirror @ p + np.array([0.0, 0.0, 2.0 * plane_z]) - p)
+    return q, d
+
+
+def ring_influence(points: np.ndarray, normals: np.ndarray, corners: np.ndarray, core2: np.ndarray) -> np.ndarray:
+    return kernels.ring_normal_influence(
+        np.ascontiguousarray(points), np.ascontiguousarray(normals), np.ascontiguousarray(corners), core2
+    )

@@ -1,0 +1,444 @@
+"""The functional UVLM step: (model, snapshot_n, x_end) -> (snapshot_{n+1}, load_{n+1}).
+
+This composes the maps of the spec for one interval:
+    B_{n+1} = G(x_end, t_{n+1})
+    W_{n+1} = P(x_n, x_end, B_n, Gamma_n, B_{n+1}, W_n)
+    Gamma_{n+1} = C(x_end, B_{n+1}, W_{n+1})
+    l_{n+1} = L(x_end, B_{n+1}, Gamma_{n+1}, Gamma_n, W_{n+1})
+Snapshots are immutable (read-only arrays); the induced wake transport of a
+snapshot (P's induced part, which depends on snapshot-n data only) is computed the
+first time a step starts from it and cached in it, so every trial step from the same
+snapshot reuses it. Nothing here writes into its inputs.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from flapcosim import conventions
+from flapcosim.aerodynamics.geometry import BoundGeometry, Surface, bound_geometry, build_surfaces, ring_corners
+from flapcosim.aerodynamics.lattice import (
+    Segments,
+    ground_image_affine,
+    grid_segments,
+    ring_influence,
+    wake_row_core2,
+)
+from flapcosim.aerodynamics.vehicle import VehicleModel
+
+
+@dataclass(frozen=True)
+class AeroModel:
+    """Immutable: the vehicle, its lattices and the time step."""
+
+    vehicle: VehicleModel
+    dt: float
+    surfaces: tuple[Surface, ...]
+    offsets: tuple[int, ...]  # start of each surface's rings in the flat strength vector
+    panel_count: int
+
+    @property
+    def c_ref(self) -> float:
+        return self.vehicle.reference.c_ref
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """What an external-loads hook sees (wind axes: x along the flight path through the air)."""
+
+    t: float
+    state: np.ndarray
+    airspeed: float  # [m/s]
+    alpha_deg: float
+    beta_deg: float
+    attitude_deg: np.ndarray  # (phi, theta, psi) [deg]
+    omega_body_deg: np.ndarray  # body-axes angular velocity [deg/s]
+    density: float
+
+
+@dataclass(frozen=True)
+class AeroLoad:
+    """Aerodynamic plus external load about the CG (no gravity)."""
+
+    force_earth: np.ndarray
+    moment_earth: np.ndarray
+    force_body: np.ndarray
+    moment_body: np.ndarray
+    coefficients: dict[str, float]
+
+    def vector(self) -> np.ndarray:
+        return np.concatenate([self.force_earth, self.moment_earth])
+
+
+@dataclass(frozen=True)
+class AeroSnapshot:
+    """Everything a step starts from. Read-only; `_cache` holds the lazily computed
+    induced wake transport (a pure function of the other fields)."""
+
+    t: float
+    n: int
+    state: np.ndarray  # (12,) the state this snapshot was solved at
+    bound: tuple[BoundGeometry, ...]
+    gamma: np.ndarray  # (N,) bound ring strengths, surfaces concatenated
+    gamma_prev: np.ndarray  # (N,)
+    wake_points: tuple[np.ndarray, ...]  # per surface (R + 1, ns + 1, 3), row 0 at the TE
+    wake_strengths: tuple[np.ndarray, ...]  # per surface (R, ns), row 0 newest
+    _cache: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def wake_rows(self) -> int:
+        return self.wake_strengths[0].shape[0]
+
+    @property
+    def wake_ring_count(self) -> int:
+        return int(sum(s.size for s in self.wake_strengths))
+
+    def surface_gamma(self, model: AeroModel, index: int) -> np.ndarray:
+        nc, ns = model.surfaces[index].shape
+        start = model.offsets[index]
+        return self.gamma[start : start + nc * ns].reshape(nc, ns)
+
+    def total_bound_circulation(self, model: AeroModel) -> float:
+        """Sum over all span-wise strips of their bound circulation (the TE ring strengths)."""
+        return float(sum(self.surface_gamma(model, k)[-1].sum() for k in range(len(model.surfaces))))
+
+    def __getstate__(self) -> dict:
+        # the transport cache is derived data: rebuilt identically after unpickling
+        state = dict(self.__dict__)
+        state["_cache"] = {}
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        for key, value in state.items():
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
+            object.__setattr__(self, key, value)
+
+
+def build_aero_model(vehicle: VehicleModel, dt: float) -> AeroModel:
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"time step dt must be a positive finite number, got {dt!r}")
+    surfaces = build_surfaces(vehicle.wings, vehicle.mass_properties.cg)
+    offsets = []
+    count = 0
+    for s in surfaces:
+        offsets.append(count)
+        nc, ns = s.shape
+        count += nc * ns
+    return AeroModel(vehicle=vehicle, dt=float(dt), surfaces=surfaces, offsets=tuple(offsets), panel_count=count)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a)
+    a.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True)
+class _Frame:
+    """The body frame at a state: rotation, air velocity and rates in body axes."""
+
+    state: np.ndarray
+    rotation: np.ndarray  # R_earth_from_body
+    freestream_body: np.ndarray  # velocity of the air relative to the CG, body axes
+    omega_body: np.ndarray
+    attitude_deg: np.ndarray
+
+
+def _frame(model: AeroModel, state: np.ndarray, where: str) -> _Frame:
+    state = np.asarray(state, dtype=float)
+    if state.shape != (conventions.STATE_SIZE,):
+        raise ValueError(f"{where}: state must have 12 components, got shape {state.shape}")
+    if not np.all(np.isfinite(state)):
+        bad = [conventions.STATE_PORT_NAMES[i] for i in np.flatnonzero(~np.isfinite(state))]
+        raise ValueError(f"{where}: non-finite state components {', '.join(bad)}")
+    attitude_deg = conventions.attitude_degrees_checked(state[conventions.ATTITUDE], where)
+    rotation = conventions.earth_from_body(state[conventions.ATTITUDE])
+    wind = np.asarray(model.vehicle.wind_earth)
+    return _Frame(
+        state=_readonly(state.copy()),
+        rotation=rotation,
+        freestream_body=rotation.T @ (wind - state[conventions.VELOCITY]),
+        omega_body=rotation.T @ state[conventions.ANGULAR_VELOCITY],
+        attitude_deg=attitude_deg,
+    )
+
+
+def _image(model: AeroModel, frame: _Frame) -> tuple[np.ndarray, np.ndarray] | None:
+    ground = model.vehicle.ground
+    if ground is None:
+        return None
+    return ground_image_affine(frame.state, frame.rotation, ground.plane_z)
+
+
+def _bound(model: AeroModel, frame: _Frame, t: float) -> tuple[BoundGeometry, ...]:
+    te_offset = 0.25 * model.dt * frame.freestream_body
+    dt_fd = 1e-4 * model.dt
+    return tuple(bound_geometry(s, t, te_offset, dt_fd) for s in model.surfaces)
+
+
+def _bound_segments(model: AeroModel, bound: tuple[BoundGeometry, ...], gamma: np.ndarray) -> Segments:
+    parts = []
+    for k, (surface, b) in enumerate(zip(model.surfaces, bound)):
+        nc, ns = surface.shape
+        g = gamma[model.offsets[k] : model.offsets[k] + nc * ns].reshape(nc, ns)
+        parts.append(grid_segments(b.rings, g, np.full(nc + 1, surface.core_radius**2)))
+    return Segments.concat(parts)
+
+
+def _wake_segments(model: AeroModel, points: tuple[np.ndarray, ...], strengths: tuple[np.ndarray, ...]) -> Segments:
+    parts = []
+    v = model.vehicle
+    for surface, pts, g in zip(model.surfaces, points, strengths):
+        if g.shape[0] == 0:
+            continue
+        core2 = wake_row_core2(surface.core_radius, pts.shape[0], model.dt, v.kinematic_viscosity, v.core_growth_factor)
+        parts.append(grid_segments(pts, g, core2))
+    return Segments.concat(parts)
+
+
+def _with_image(segments: Segments, affine: tuple[np.ndarray, np.ndarray] | None) -> Segments:
+    return segments if affine is None else Segments.concat([segments, segments.image(affine)])
+
+
+def induced_transport(model: AeroModel, snap: AeroSnapshot) -> tuple[np.ndarray, ...]:
+    """P's induced part from snapshot-n data: velocity (body axes) at every wake vertex.
+
+    Computed once per snapshot and cached; zero for a prescribed wake.
+    """
+    cached = snap._cache.get("transport")
+    if cached is not None:
+        return cached
+    if model.vehicle.wake_model == "prescribed":
+        result = tuple(np.zeros_like(p) for p in snap.wake_points)
+    else:
+        sources = Segments.concat(
+            [
+                _bound_segments(model, snap.bound, snap.gamma),
+                _wake_segments(model, snap.wake_points, snap.wake_strengths),
+            ]
+        )
+        affine = None
+        if model.vehicle.ground is not None:
+            frame_n = _frame(model, snap.state, f"snapshot n = {snap.n}")
+            affine = _image(model, frame_n)
+        sources = _with_image(sources, affine)
+        flat = np.concatenate([p.reshape(-1, 3) for p in snap.wake_points])
+        velocity = sources.velocity_at(flat)
+        result = []
+        start = 0
+        for p in snap.wake_points:
+            size = p.shape[0] * p.shape[1]
+            result.append(_readonly(velocity[start : start + size].reshape(p.shape)))
+            start += size
+        result = tuple(result)
+    snap._cache["transport"] = result
+    return result
+
+
+def _solve_circulation(
+    model: AeroModel,
+    frame: _Frame,
+    bound: tuple[BoundGeometry, ...],
+    wake: Segments,
+    affine: tuple[np.ndarray, np.ndarray] | None,
+) -> np.ndarray:
+    """C: AIC(B) Gamma = -(kinematic normal wash + wake normal wash)."""
+    colloc = np.concatenate([b.collocation.reshape(-1, 3) for b in bound])
+    colloc_vel = np.concatenate([b.collocation_velocity.reshape(-1, 3) for b in bound])
+    normals = np.concatenate([b.normals.reshape(-1, 3) for b in bound])
+    corners = np.concatenate([ring_corners(b.rings) for b in bound])
+    core2 = np.concatenate([np.full(s.shape[0] * s.shape[1], s.core_radius**2) for s in model.surfaces])
+    aic = ring_influence(colloc, normals, corners, core2)
+    if affine is not None:
+        q, d = affine
+        image_corners = corners @ q.T + d
+        aic = aic - ring_influence(colloc, normals, image_corners, core2)
+    relative = frame.freestream_body - np.cross(frame.omega_body, colloc) - colloc_vel
+    relative = relative + _with_image(wake, affine).velocity_at(colloc)
+    rhs = -np.einsum("ij,ij->i", relative, normals)
+    try:
+        return np.linalg.solve(aic, rhs)
+    except np.linalg.LinAlgError as exc:
+        raise ValueError(f"the vortex-lattice system is singular (degenerate geometry?): {exc}") from None
+
+
+def _wind_axes(velocity_air_body: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+    """Columns x_w, y_w, z_w of the wind axes in body axes, airspeed, alpha, beta [rad]."""
+    speed = float(np.linalg.norm(velocity_air_body))
+    if speed < 1e-12:
+        return np.eye(3), 0.0, 0.0, 0.0
+    u, v, w = velocity_air_body
+    alpha = math.atan2(w, u)
+    beta = math.asin(max(-1.0, min(1.0, v / speed)))
+    ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
+    x_w = np.array([ca * cb, sb, sa * cb])
+    z_w = np.array([-sa, 0.0, ca])
+    y_w = np.cross(z_w, x_w)
+    return np.stack([x_w, y_w, z_w], axis=1), speed, alpha, beta
+
+
+def _external(model: AeroModel, t: float, frame: _Frame, body_from_wind: np.ndarray, speed: float, alpha: float, beta: float):
+    hook = model.vehicle.external_loads
+    if hook is None:
+        return np.zeros(3), np.zeros(3)
+    op = OperatingPoint(
+        t=t,
+        state=frame.state,
+        airspeed=speed,
+        alpha_deg=math.degrees(alpha),
+        beta_deg=math.degrees(beta),
+        attitude_deg=frame.attitude_deg,
+        omega_body_deg=np.degrees(frame.omega_body),
+        density=model.vehicle.density,
+    )
+    try:
+        result = hook(t, op)
+        force_wind, moment_wind = (np.asarray(r, dtype=float).reshape(3) for r in result)
+    except Exception as exc:
+        raise ValueError(
+            f"external_loads function failed at t = {t!r}: it must return (force_wind[3], moment_wind[3]); {exc!r}"
+        ) from exc
+    if not (np.all(np.isfinite(force_wind)) and np.all(np.isfinite(moment_wind))):
+        raise ValueError(f"external_loads function returned non-finite values at t = {t!r}: {result!r}")
+    return body_from_wind @ force_wind, body_from_wind @ moment_wind
+
+
+def _loads(
+    model: AeroModel,
+    t: float,
+    frame: _Frame,
+    bound: tuple[BoundGeometry, ...],
+    gamma: np.ndarray,
+    gamma_prev: np.ndarray,
+    wake: Segments,
+    affine: tuple[np.ndarray, np.ndarray] | None,
+) -> AeroLoad:
+    """L: Kutta-Joukowski on every bound leg + unsteady Bernoulli + external loads."""
+    rho = model.vehicle.density
+    sources = _with_image(Segments.concat([_bound_segments(model, bound, gamma), wake]), affine)
+    mids, dls, strengths, mid_vel = [], [], [], []
+    for k, (surface, b) in enumerate(zip(model.surfaces, bound)):
+        nc, ns = surface.shape
+        g = gamma[model.offsets[k] : model.offsets[k] + nc * ns].reshape(nc, ns)
+        # the TE back legs (vertex row nc) are the free shed vortex: no force on them
+        seg = grid_segments(b.rings[:nc + 1], g, np.zeros(nc + 1))
+        n_span_loaded = nc * ns
+        span_count = (nc + 1) * ns
+        keep = np.r_[0:n_span_loaded, span_count : seg.strength.size]
+        start, end = seg.start[keep], seg.end[keep]
+        vel = np.concatenate(
+            [
+                0.5 * (b.ring_velocity[:nc, :-1] + b.ring_velocity[:nc, 1:]).reshape(-1, 3),
+                0.5 * (b.ring_velocity[:-1, :] + b.ring_velocity[1:, :]).reshape(-1, 3),
+            ]
+        )
+        mids.append(0.5 * (start + end))
+        dls.append(end - start)
+        strengths.append(seg.strength[keep])
+        mid_vel.append(vel)
+    mid = np.concatenate(mids)
+    dl = np.concatenate(dls)
+    strength = np.concatenate(strengths)
+    kin_vel = np.concatenate(mid_vel)
+    local = frame.freestream_body - np.cross(frame.omega_body, mid) - kin_vel + sources.velocity_at(mid)
+    f_kj = rho * strength[:, None] * np.cross(local, dl)
+    normals = np.concatenate([b.normals.reshape(-1, 3) for b in bound])
+    areas = np.concatenate([b.areas.ravel() for b in bound])
+    centres = np.concatenate([b.panel_centres.reshape(-1, 3) for b in bound])
+    # rings are right-handed about `normals`, so growing circulation pushes along -normals
+    f_unsteady = -(rho * (gamma - gamma_prev) / model.dt * areas)[:, None] * normals
+    force_body = f_kj.sum(axis=0) + f_unsteady.sum(axis=0)
+    moment_body = np.cross(mid, f_kj).sum(axis=0) + np.cross(centres, f_unsteady).sum(axis=0)
+
+    body_from_wind, speed, alpha, beta = _wind_axes(-frame.freestream_body)
+    ext_force, ext_moment = _external(model, t, frame, body_from_wind, speed, alpha, beta)
+    force_body = force_body + ext_force
+    moment_body = moment_body + ext_moment
+
+    ref = model.vehicle.reference
+    q_speed = ref.speed if ref.speed is not None else speed
+    q_s = 0.5 * rho * q_speed**2 * ref.s_ref
+    if q_s > 0.0:
+        f_wind = body_from_wind.T @ force_body
+        coefficients = {
+            "CL": -f_wind[2] / q_s,
+            "CD": -f_wind[0] / q_s,
+            "CY": f_wind[1] / q_s,
+            "Cl": moment_body[0] / (q_s * ref.b_ref),
+            "Cm": moment_body[1] / (q_s * ref.c_ref),
+            "Cn": moment_body[2] / (q_s * ref.b_ref),
+        }
+    else:  # hover without a reference speed: coefficients are undefined, reported as 0
+        coefficients = dict.fromkeys(("CL", "CD", "CY", "Cl", "Cm", "Cn"), 0.0)
+    return AeroLoad(
+        force_earth=_readonly(frame.rotation @ force_body),
+        moment_earth=_readonly(frame.rotation @ moment_body),
+        force_body=_readonly(force_body),
+        moment_body=_readonly(moment_body),
+        coefficients={k: float(v) for k, v in coefficients.items()},
+    )
+
+
+def initial_snapshot(model: AeroModel, x0: np.ndarray, t0: float = 0.0) -> tuple[AeroSnapshot, AeroLoad]:
+    """Snapshot 0: B_0 = G(x_0, t_0), W_0 = empty, Gamma_0 = C(x_0, B_0, 0),
+    l_0 = L(..., Gamma_prev = 0): the impulsive start."""
+    frame = _frame(model, x0, f"initial state at t = {t0}")
+    bound = _bound(model, frame, t0)
+    affine = _image(model, frame)
+    empty = Segments.concat([])
+    gamma = _solve_circulation(model, frame, bound, empty, affine)
+    zeros = np.zeros_like(gamma)
+    load = _loads(model, t0, frame, bound, gamma, zeros, empty, affine)
+    # W_0 holds no rings; its single vertex row is the attachment line at B_0's TE
+    wake_points = tuple(_readonly(b.rings[-1][None].copy()) for b in bound)
+    wake_strengths = tuple(_readonly(np.zeros((0, s.shape[1]))) for s in model.surfaces)
+    snap = AeroSnapshot(
+        t=float(t0),
+        n=0,
+        state=frame.state,
+        bound=bound,
+        gamma=_readonly(gamma),
+        gamma_prev=_readonly(zeros),
+        wake_points=wake_points,
+        wake_strengths=wake_strengths,
+    )
+    return snap, load
+
+
+def step(model: AeroModel, snap: AeroSnapshot, x_end: np.ndarray) -> tuple[AeroSnapshot, AeroLoad]:
+    """Advance from snapshot n to n+1 with x_end read as the interval-end state."""
+    t_end = snap.t + model.dt
+    n_end = snap.n + 1
+    frame = _frame(model, x_end, f"step {n_end} (t = {t_end:.6g} s)")
+    transport = induced_transport(model, snap)
+    bound = _bound(model, frame, t_end)
+    wake_points = []
+    wake_strengths = []
+    for k, (pts, u_ind, b) in enumerate(zip(snap.wake_points, transport, bound)):
+        # frame part at the trial end state: Earth-fixed fluid seen from body axes
+        frame_velocity = frame.freestream_body - np.cross(frame.omega_body, pts)
+        moved = pts + model.dt * (u_ind + frame_velocity)
+        wake_points.append(_readonly(np.concatenate([b.rings[-1][None], moved], axis=0)))
+        shed = snap.surface_gamma(model, k)[-1]  # Kelvin: Gamma_n of the TE rings
+        wake_strengths.append(_readonly(np.concatenate([shed[None], snap.wake_strengths[k]], axis=0)))
+    wake_points_t = tuple(wake_points)
+    wake_strengths_t = tuple(wake_strengths)
+    wake = _wake_segments(model, wake_points_t, wake_strengths_t)
+    affine = _image(model, frame)
+    gamma = _solve_circulation(model, frame, bound, wake, affine)
+    load = _loads(model, t_end, frame, bound, gamma, snap.gamma, wake, affine)
+    new = AeroSnapshot(
+        t=t_end,
+        n=n_end,
+        state=frame.state,
+        bound=bound,
+        gamma=_readonly(gamma),
+        gamma_prev=snap.gamma,
+        wake_points=wake_points_t,
+        wake_strengths=wake_strengths_t,
+    )
+    return new, load

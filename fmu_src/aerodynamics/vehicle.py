@@ -1,0 +1,415 @@
+"""Vehicle files (TOML): parse and validate into immutable dataclasses.
+
+Every error is a VehicleFileError naming the file, the field and the value.
+Geometry is given in body-style axes (x forward, y right, z down) relative to an
+arbitrary geometry origin; `mass.cg` places the CG in those axes, and the model
+works in body axes with the origin at the CG. The file format is documented in
+README.md ("Vehicle files").
+"""
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+
+class VehicleFileError(ValueError):
+    """A vehicle file that cannot be used; the message names file, field and value."""
+
+
+@dataclass(frozen=True)
+class Oscillation:
+    """angle(t) = offset + amplitude sin(2 pi f t + phase); angles in radians."""
+
+    amplitude: float = 0.0
+    frequency: float = 0.0
+    phase: float = 0.0
+    offset: float = 0.0
+
+    def angle(self, t: float) -> float:
+        return self.offset + self.amplitude * math.sin(2.0 * math.pi * self.frequency * t + self.phase)
+
+    def rate(self, t: float) -> float:
+        omega = 2.0 * math.pi * self.frequency
+        return self.amplitude * omega * math.cos(omega * t + self.phase)
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """Prescribed wing motion relative to the body, about the wing's hinge point.
+
+    flap: about the body x axis (positive: tip up); sweep: about the body z axis
+    (positive: tip aft); pitch/feathering: about the span-wise (body y) axis
+    (positive: nose up). `user_function(t)` returns extra angles in degrees as a
+    mapping with any of the keys flap, pitch, sweep.
+    """
+
+    flap: Oscillation = field(default_factory=Oscillation)
+    pitch: Oscillation = field(default_factory=Oscillation)
+    sweep: Oscillation = field(default_factory=Oscillation)
+    user_function: Callable[[float], Any] | None = None
+
+
+@dataclass(frozen=True)
+class Section:
+    leading_edge: tuple[float, float, float]  # geometry axes [m]
+    chord: float  # [m]
+    twist: float  # [rad], nose up positive, about the section's leading edge
+
+
+@dataclass(frozen=True)
+class WingDef:
+    name: str
+    sections: tuple[Section, ...]
+    chordwise_panels: int
+    spanwise_panels: int  # per half for mirrored wings
+    chordwise_spacing: str
+    spanwise_spacing: str
+    camber: str  # "flat" or "NACAmpxx"
+    mirror: bool
+    hinge: tuple[float, float, float]  # geometry axes [m]
+    core_radius: float  # initial vortex core radius [m]
+    kinematics: Kinematics
+
+
+@dataclass(frozen=True)
+class MassProperties:
+    mass: float  # [kg]
+    cg: tuple[float, float, float]  # geometry axes [m]
+    inertia_body: np.ndarray  # (3, 3) about the CG, body axes [kg m^2]
+
+
+@dataclass(frozen=True)
+class Reference:
+    c_ref: float
+    s_ref: float
+    b_ref: float
+    speed: float | None  # for coefficients in hover; None: the airspeed
+
+
+@dataclass(frozen=True)
+class GroundPlane:
+    plane_z: float  # Earth-axes z of the image plane (z down: fluid at z < plane_z)
+
+
+@dataclass(frozen=True)
+class VehicleModel:
+    name: str
+    source_path: Path | None
+    wings: tuple[WingDef, ...]
+    mass_properties: MassProperties
+    reference: Reference
+    density: float
+    kinematic_viscosity: float
+    wind_earth: tuple[float, float, float]
+    wake_model: str  # "free" or "prescribed"
+    core_growth_factor: float  # Squire's eddy-viscosity factor delta
+    ground: GroundPlane | None
+    external_loads: Callable[..., Any] | None
+
+
+_SPACINGS = ("uniform", "cosine")
+# Squire's eddy-viscosity factor for the wake core growth. With a laminar core
+# (delta = 1) the filaments of a strongly flapping wing's free wake pass within a
+# core radius of each other and the wake blows up; 1000 keeps it regular.
+DEFAULT_CORE_GROWTH_FACTOR = 1000.0
+
+
+class _Fields:
+    """A TOML table being read: tracks the dotted path and rejects unknown keys."""
+
+    def __init__(self, table: Any, where: str, source: str):
+        if not isinstance(table, dict):
+            raise VehicleFileError(f"{source}: field '{where}' must be a table, got {table!r}")
+        self.table = table
+        self.where = where
+        self.source = source
+        self.used: set[str] = set()
+
+    def name(self, key: str) -> str:
+        return f"{self.where}.{key}" if self.where else key
+
+    def error(self, key: str, message: str) -> VehicleFileError:
+        return VehicleFileError(f"{self.source}: field '{self.name(key)}' {message}")
+
+    def raw(self, key: str, default: Any = ...) -> Any:
+        self.used.add(key)
+        if key not in self.table:
+            if default is ...:
+                raise self.error(key, "is missing")
+            return default
+        return self.table[key]
+
+    def number(self, key: str, default: Any = ..., positive: bool = False, nonnegative: bool = False) -> float:
+        value = self.raw(key, default)
+        if value is None:
+            return None  # type: ignore[return-value]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(key, f"must be a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise self.error(key, f"must be finite, got {value!r}")
+        if positive and value <= 0.0:
+            raise self.error(key, f"must be positive, got {value!r}")
+        if nonnegative and value < 0.0:
+            raise self.error(key, f"must not be negative, got {value!r}")
+        return value
+
+    def integer(self, key: str, default: Any = ..., minimum: int = 1) -> int:
+        value = self.raw(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(key, f"must be an integer, got {value!r}")
+        if value < minimum:
+            raise self.error(key, f"must be at least {minimum}, got {value!r}")
+        return value
+
+    def vector(self, key: str, default: Any = ..., size: int = 3) -> tuple[float, ...]:
+        value = self.raw(key, default)
+        if not isinstance(value, (list, tuple)) or len(value) != size:
+            raise self.error(key, f"must be a list of {size} numbers, got {value!r}")
+        out = []
+        for item in value:
+            if isinstance(item, bool) or not isinstance(item, (int, float)) or not math.isfinite(float(item)):
+                raise self.error(key, f"must hold {size} finite numbers, got {value!r}")
+            out.append(float(item))
+        return tuple(out)
+
+    def string(self, key: str, default: Any = ..., choices: tuple[str, ...] | None = None) -> str:
+        value = self.raw(key, default)
+        if value is None:
+            return None  # type: ignore[return-value]
+        if not isinstance(value, str):
+            raise self.error(key, f"must be a string, got {value!r}")
+        if choices is not None and value not in choices:
+            raise self.error(key, f"must be one of {', '.join(choices)}, got {value!r}")
+        return value
+
+    def boolean(self, key: str, default: Any = ...) -> bool:
+        value = self.raw(key, default)
+        if not isinstance(value, bool):
+            raise self.error(key, f"must be true or false, got {value!r}")
+        return value
+
+    def sub(self, key: str, optional: bool = False) -> "_Fields | None":
+        value = self.raw(key, None if optional else ...)
+        if value is None:
+            return None
+        return _Fields(value, self.name(key), self.source)
+
+    def finish(self) -> None:
+        unknown = sorted(set(self.table) - self.used)
+        if unknown:
+            raise VehicleFileError(
+                f"{self.source}: unknown field '{self.name(unknown[0])}' (known here: {', '.join(sorted(self.used))})"
+            )
+
+
+def _load_user_function(spec: str, base: Path, fields: _Fields, key: str) -> Callable[..., Any]:
+    """'file.py:function' (path relative to the vehicle file) -> the callable."""
+    if ":" not in spec:
+        raise fields.error(key, f"must look like 'file.py:function', got {spec!r}")
+    file_part, func_name = spec.rsplit(":", 1)
+    path = (base / file_part).resolve()
+    if not path.is_file():
+        raise fields.error(key, f"names a file that does not exist: {path}")
+    # A unique module name per file keeps two vehicles' hooks apart in one process.
+    module_name = f"flapcosim_user_{abs(hash(str(path)))}"
+    module = sys.modules.get(module_name)
+    if module is None:
+        module_spec = importlib.util.spec_from_file_location(module_name, path)
+        assert module_spec is not None and module_spec.loader is not None
+        module = importlib.util.module_from_spec(module_spec)
+        try:
+            module_spec.loader.exec_module(module)
+        except Exception as exc:  # the user's file: report, don't crash
+            raise fields.error(key, f"could not import {path}: {exc!r}") from exc
+        sys.modules[module_name] = module
+    func = getattr(module, func_name, None)
+    if not callable(func):
+        raise fields.error(key, f"names no function {func_name!r} in {path}")
+    return func
+
+
+def _camber_ok(camber: str) -> bool:
+    if camber == "flat":
+        return True
+    return camber.upper().startswith("NACA") and len(camber) == 8 and camber[4:].isdigit()
+
+
+def _read_oscillation(fields: _Fields | None) -> Oscillation:
+    if fields is None:
+        return Oscillation()
+    osc = Oscillation(
+        amplitude=math.radians(fields.number("amplitude", 0.0)),
+        frequency=fields.number("frequency", 0.0, nonnegative=True),
+        phase=math.radians(fields.number("phase", 0.0)),
+        offset=math.radians(fields.number("offset", 0.0)),
+    )
+    fields.finish()
+    return osc
+
+
+def _read_wing(fields: _Fields, base: Path, index: int) -> WingDef:
+    name = fields.string("name", f"wing{index}")
+    raw_sections = fields.raw("section")
+    if not isinstance(raw_sections, list) or len(raw_sections) < 2:
+        raise fields.error("section", f"must list at least two [[{fields.where}.section]] tables, got {raw_sections!r}")
+    sections = []
+    for k, table in enumerate(raw_sections):
+        sf = _Fields(table, f"{fields.where}.section[{k}]", fields.source)
+        sections.append(
+            Section(
+                leading_edge=sf.vector("leading_edge"),
+                chord=sf.number("chord", positive=True),
+                twist=math.radians(sf.number("twist", 0.0)),
+            )
+        )
+        sf.finish()
+    for k in range(1, len(sections)):
+        a, b = np.array(sections[k - 1].leading_edge), np.array(sections[k].leading_edge)
+        if math.hypot(b[1] - a[1], b[2] - a[2]) <= 0.0:
+            raise fields.error(f"section[{k}].leading_edge", f"must lie span-wise away from the previous section, got {list(b)}")
+    if sections[0].leading_edge[1] < 0.0 or any(s.leading_edge[1] < 0.0 for s in sections):
+        raise fields.error("section", "leading edges must have y >= 0 (right half; use mirror = true for the left)")
+    camber = fields.string("camber", "flat")
+    if not _camber_ok(camber):
+        raise fields.error("camber", f"must be 'flat' or a NACA 4-digit name such as 'NACA2412', got {camber!r}")
+    mean_chord = float(np.mean([s.chord for s in sections]))
+    kin_fields = fields.sub("kinematics", optional=True)
+    if kin_fields is None:
+        kinematics = Kinematics()
+    else:
+        user = kin_fields.string("function", None)
+        kinematics = Kinematics(
+            flap=_read_oscillation(kin_fields.sub("flap", optional=True)),
+            pitch=_read_oscillation(kin_fields.sub("pitch", optional=True)),
+            sweep=_read_oscillation(kin_fields.sub("sweep", optional=True)),
+            user_function=_load_user_function(user, base, kin_fields, "function") if user else None,
+        )
+        kin_fields.finish()
+    wing = WingDef(
+        name=name,
+        sections=tuple(sections),
+        chordwise_panels=fields.integer("chordwise_panels"),
+        spanwise_panels=fields.integer("spanwise_panels"),
+        chordwise_spacing=fields.string("chordwise_spacing", "uniform", _SPACINGS),
+        spanwise_spacing=fields.string("spanwise_spacing", "uniform", _SPACINGS),
+        camber=camber,
+        mirror=fields.boolean("mirror", False),
+        hinge=fields.vector("hinge", sections[0].leading_edge),
+        core_radius=fields.number("core_radius", 1e-4 * mean_chord, nonnegative=True),
+        kinematics=kinematics,
+    )
+    fields.finish()
+    return wing
+
+
+def _planform(wing: WingDef) -> tuple[float, float, float]:
+    """(area, span, mean aerodynamic chord) of a wing, both halves if mirrored."""
+    area = 0.0
+    mac_integral = 0.0
+    span = 0.0
+    for a, b in zip(wing.sections[:-1], wing.sections[1:]):
+        width = math.hypot(b.leading_edge[1] - a.leading_edge[1], b.leading_edge[2] - a.leading_edge[2])
+        area += 0.5 * (a.chord + b.chord) * width
+        # integral of c^2 over a linear taper
+        mac_integral += width * (a.chord**2 + a.chord * b.chord + b.chord**2) / 3.0
+        span += width
+    factor = 2.0 if wing.mirror else 1.0
+    return factor * area, factor * span, mac_integral / area
+
+
+def parse_vehicle(data: dict, source: str = "<vehicle>", base: Path | None = None) -> VehicleModel:
+    """Validate a parsed TOML document into a VehicleModel."""
+    base = base or Path.cwd()
+    top = _Fields(data, "", source)
+    name = top.string("name", "vehicle")
+    raw_wings = top.raw("wing")
+    if not isinstance(raw_wings, list) or not raw_wings:
+        raise top.error("wing", f"must list at least one [[wing]] table, got {raw_wings!r}")
+    wings = tuple(_read_wing(_Fields(t, f"wing[{i}]", source), base, i) for i, t in enumerate(raw_wings))
+
+    mass_f = top.sub("mass")
+    mass = mass_f.number("mass", positive=True)
+    inertia_raw = mass_f.raw("inertia")
+    try:
+        inertia = np.array(inertia_raw, dtype=float)
+    except (TypeError, ValueError):
+        raise mass_f.error("inertia", f"must be a 3x3 list of numbers, got {inertia_raw!r}") from None
+    if inertia.shape != (3, 3) or not np.all(np.isfinite(inertia)):
+        raise mass_f.error("inertia", f"must be a 3x3 list of finite numbers, got {inertia_raw!r}")
+    if not np.allclose(inertia, inertia.T, rtol=1e-12, atol=1e-15):
+        raise mass_f.error("inertia", f"must be symmetric, got {inertia.tolist()}")
+    if np.min(np.linalg.eigvalsh(inertia)) <= 0.0:
+        raise mass_f.error("inertia", f"must be positive definite, got {inertia.tolist()}")
+    inertia.flags.writeable = False
+    mass_props = MassProperties(mass=mass, cg=mass_f.vector("cg", (0.0, 0.0, 0.0)), inertia_body=inertia)
+    mass_f.finish()
+
+    area, span, mac = _planform(wings[0])
+    ref_f = top.sub("reference", optional=True) or _Fields({}, "reference", source)
+    reference = Reference(
+        c_ref=ref_f.number("c_ref", mac, positive=True),
+        s_ref=ref_f.number("s_ref", area, positive=True),
+        b_ref=ref_f.number("b_ref", span, positive=True),
+        speed=ref_f.number("speed", None, positive=True),
+    )
+    ref_f.finish()
+
+    air_f = top.sub("atmosphere", optional=True) or _Fields({}, "atmosphere", source)
+    density = air_f.number("density", 1.225, positive=True)
+    viscosity = air_f.number("kinematic_viscosity", 1.5e-5, nonnegative=True)
+    wind = air_f.vector("wind", (0.0, 0.0, 0.0))
+    air_f.finish()
+
+    wake_f = top.sub("wake", optional=True) or _Fields({}, "wake", source)
+    wake_model = wake_f.string("model", "free", ("free", "prescribed"))
+    core_growth = wake_f.number("core_growth_factor", DEFAULT_CORE_GROWTH_FACTOR, nonnegative=True)
+    wake_f.finish()
+
+    ground_f = top.sub("ground", optional=True)
+    ground = None
+    if ground_f is not None:
+        ground = GroundPlane(plane_z=ground_f.number("plane_z"))
+        ground_f.finish()
+
+    ext_f = top.sub("external_loads", optional=True)
+    external = None
+    if ext_f is not None:
+        external = _load_user_function(ext_f.string("function"), base, ext_f, "function")
+        ext_f.finish()
+    top.finish()
+    return VehicleModel(
+        name=name,
+        source_path=None,
+        wings=wings,
+        mass_properties=mass_props,
+        reference=reference,
+        density=density,
+        kinematic_viscosity=viscosity,
+        wind_earth=wind,
+        wake_model=wake_model,
+        core_growth_factor=core_growth,
+        ground=ground,
+        external_loads=external,
+    )
+
+
+def load_vehicle(path: str | Path) -> VehicleModel:
+    """Read and validate a vehicle file; raises VehicleFileError with file, field and value."""
+    path = Path(path)
+    if not path.is_file():
+        raise VehicleFileError(f"{path}: vehicle file not found")
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise VehicleFileError(f"{path}: not a valid TOML file: {exc}") from None
+    vehicle = parse_vehicle(data, source=str(path), base=path.parent)
+    object.__setattr__(vehicle, "source_path", path.resolve())
+    return vehicle
