@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from flapcosim.conventions import earth_from_body, make_state, rot_y
 from flapcosim.structure.gimbal_rig import MujocoGimbalRig
