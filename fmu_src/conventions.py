@@ -133,7 +133,7 @@ def attitude_degrees_checked(euler_zyx_rad: np.ndarray, where: str = "operating 
     for name, value in zip(("roll phi", "pitch theta", "yaw psi"), degrees):
         if not (math.isfinite(value) and -180.0 < value <= 180.0):
             raise OrientationError(
-                f"{where}: {name} = {value!r} deg is outside (-180, 180]; "
+                f"{where}: {name} = {float(value):.6g} deg is outside (-180, 180]; "
                 "the orientation diverged or crossed the +-180 deg seam (out of scope)"
             )
     return degrees

@@ -35,11 +35,14 @@ def run(model: solver.AeroModel, x0: np.ndarray, steps: int, moving: bool = True
 def test_symmetric_flapping_gives_no_lateral_loads() -> None:
     model = solver.build_aero_model(rectangular_wing(6.0, 3, 6, wake="free", wing_extra=FLAPPING), dt=0.02)
     _, loads = run(model, level_state(5.0, 4.0), 40)
+    span = model.vehicle.reference.b_ref
+    # Zero to round-off: mirrored halves sum their Biot-Savart terms in different
+    # orders, and a free wake amplifies those 1e-16 differences (to ~1e-11 here).
     for load in loads:
         scale = np.abs(load.force_body).max()
-        assert abs(load.force_body[1]) < 1e-11 * scale  # side force
-        assert abs(load.moment_body[0]) < 1e-11 * scale  # rolling moment
-        assert abs(load.moment_body[2]) < 1e-11 * scale  # yawing moment
+        assert abs(load.force_body[1]) < 1e-9 * scale  # side force
+        assert abs(load.moment_body[0]) < 1e-9 * scale * span  # rolling moment
+        assert abs(load.moment_body[2]) < 1e-9 * scale * span  # yawing moment
     lifts = [-l.force_body[2] for l in loads[1:]]
     assert max(lifts) - min(lifts) > 0.5 * np.mean(np.abs(lifts))  # the flapping really loads it
 

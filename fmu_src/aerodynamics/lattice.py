@@ -47,7 +47,9 @@ class Segments:
             return np.zeros_like(points)
         a = np.ascontiguousarray(self.start.T)
         b = np.ascontiguousarray(self.end.T)
-        return kernels.induced_velocity(points, a[0], a[1], a[2], b[0], b[1], b[2], self.strength, self.core2)
+        return kernels.induced_velocity(
+            points, a[0], a[1], a[2], b[0], b[1], b[2], self.strength, core_term(self.start, self.end, self.core2)
+        )
 
 
 def grid_segments(grid: np.ndarray, gamma: np.ndarray, row_core2: np.ndarray) -> Segments:
@@ -85,7 +87,21 @@ def ground_image_affine(state: np.ndarray, rotation: np.ndarray, plane_z: float)
     return q, d
 
 
+def core_term(start: np.ndarray, end: np.ndarray, core2: np.ndarray) -> np.ndarray:
+    """The kernels' regularisation 1/2 r_c^2 |b - a|^2 of each segment."""
+    r0 = end - start
+    return 0.5 * core2 * np.einsum("ij,ij->i", r0, r0)
+
+
 def ring_influence(points: np.ndarray, normals: np.ndarray, corners: np.ndarray, core2: np.ndarray) -> np.ndarray:
+    """(P, R) normal velocity at points induced by unit rings with corners (R, 4, 3)."""
+    start = corners.reshape(-1, 3)
+    end = np.roll(corners, -1, axis=1).reshape(-1, 3)
+    a = np.ascontiguousarray(start.T)
+    b = np.ascontiguousarray(end.T)
     return kernels.ring_normal_influence(
-        np.ascontiguousarray(points), np.ascontiguousarray(normals), np.ascontiguousarray(corners), core2
+        np.ascontiguousarray(points),
+        np.ascontiguousarray(normals),
+        a[0], a[1], a[2], b[0], b[1], b[2],
+        core_term(start, end, np.repeat(core2, 4)),
     )
