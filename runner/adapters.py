@@ -123,9 +123,10 @@ class StructureFmu(FmuComponent):
     """Any structural FMU with the mirrored ports (inputs load.F/M, outputs state.*).
 
     Its initial state goes in through the parameters initial.p/theta/v/omega[1..3];
-    mass properties through `vehicle_file` when the FMU has it, else through mass and
-    inertia.xx..yz; dt through `dt`. m and Ī for D are read from diag.mass and
-    diag.inertia_mean when the FMU outputs them, else taken from the vehicle.
+    mass properties (read from the vehicle file here) through mass and inertia.xx..yz,
+    or through `vehicle_file` when the FMU has only that; dt through `dt`. m and Ī
+    for D are read from diag.mass and diag.inertia_mean when the FMU outputs them,
+    else taken from the vehicle.
     """
 
     def __init__(self, fmu_path: str | Path, vehicle_path: str | Path, dt: float, x0: np.ndarray,
@@ -151,23 +152,23 @@ class StructureFmu(FmuComponent):
             parameters["dt"] = float(dt)
         if "substeps" in names:
             parameters["substeps"] = int(substeps)
-        self._vehicle_mass: tuple[float, float] | None = None
-        if "vehicle_file" in names:
-            parameters["vehicle_file"] = str(vehicle_path)
-        if "vehicle_file" not in names or STRUCTURE_MASS_OUTPUT not in names:
-            from flapcosim.aerodynamics.vehicle import load_vehicle
+        from flapcosim.aerodynamics.vehicle import load_vehicle
 
-            props = load_vehicle(vehicle_path).mass_properties
-            inertia = np.asarray(props.inertia_body, dtype=float)
-            self._vehicle_mass = (float(props.mass), float(np.trace(inertia) / 3.0))
-            if "vehicle_file" not in names:
-                if "mass" not in names or any(n not in names for n in INERTIA_COMPONENT_NAMES):
-                    raise ComponentError(
-                        f"{path}: the FMU takes neither vehicle_file nor mass and {', '.join(INERTIA_COMPONENT_NAMES)}"
-                    )
-                parameters["mass"] = float(props.mass)
-                values = (inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2])
-                parameters.update(dict(zip(INERTIA_COMPONENT_NAMES, (float(v) for v in values))))
+        props = load_vehicle(vehicle_path).mass_properties
+        inertia = np.asarray(props.inertia_body, dtype=float)
+        self._vehicle_mass = (float(props.mass), float(np.trace(inertia) / 3.0))
+        if "mass" in names and all(n in names for n in INERTIA_COMPONENT_NAMES):
+            # Numbers, not the file: every structural FMU (the C one reads no TOML)
+            # then gets exactly the mass properties the in-process body gets.
+            parameters["mass"] = float(props.mass)
+            values = (inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2])
+            parameters.update(dict(zip(INERTIA_COMPONENT_NAMES, (float(v) for v in values))))
+        elif "vehicle_file" in names:
+            parameters["vehicle_file"] = str(vehicle_path)
+        else:
+            raise ComponentError(
+                f"{path}: the FMU takes neither mass and {', '.join(INERTIA_COMPONENT_NAMES)} nor vehicle_file"
+            )
         parameters.update(extra_parameters or {})
         super().__init__(path, LOAD_PORT_NAMES, STATE_PORT_NAMES, parameters=parameters, name=name or path.stem)
         self.mass = float("nan")
@@ -177,6 +178,6 @@ class StructureFmu(FmuComponent):
         outputs = super().initialize(t0, dt, start_inputs)
         if self.has_variable(STRUCTURE_MASS_OUTPUT) and self.has_variable(STRUCTURE_INERTIA_OUTPUT):
             self.mass, self.mean_inertia = (float(v) for v in self.get_real_by_name([STRUCTURE_MASS_OUTPUT, STRUCTURE_INERTIA_OUTPUT]))
-        elif self._vehicle_mass is not None:
+        else:
             self.mass, self.mean_inertia = self._vehicle_mass
         return outputs

@@ -1,0 +1,169 @@
+"""UVLM free flight end to end: the runner with the real aerodynamics and structures.
+
+FMU checks run in subprocesses (a process that loaded pythonfmu FMUs can abort at
+exit) against FMUs built fresh from the current sources into a temporary folder.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flapcosim.conventions import STANDARD_GRAVITY
+from flapcosim_runner.adapters import InProcessAero, InProcessStructure
+from flapcosim_runner.coupling import CouplingSettings
+from flapcosim_runner.results import read_time_history
+from flapcosim_runner.simulation import run_coupled
+from flapcosim_runner.trim import glide_trim
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+GLIDER = MODELS / "glider.toml"
+FLAPPER = MODELS / "flapper.toml"
+DT = 0.005
+FLAPCOSIM = [sys.executable, "-c", "import sys; from flapcosim_runner.cli import main; sys.exit(main())"]
+
+
+def in_process_run(vehicle: Path, x0: np.ndarray, n_steps: int, **settings):
+    aero = InProcessAero.from_vehicle_file(vehicle, DT)
+    structure = InProcessStructure.mujoco_from_vehicle_file(vehicle, DT, x0)
+    return run_coupled(aero, structure, x0, DT, n_steps, CouplingSettings(**settings))
+
+
+def lift_drag_flight_path(record) -> tuple[float, float, float]:
+    """Lift and drag (aero force normal/along the velocity) and the flight path angle (descent +)."""
+    velocity = record.state[6:9]
+    speed = float(np.linalg.norm(velocity))
+    along = velocity / speed
+    force = record.load[0:3]
+    drag = -float(force @ along)
+    lift = float(np.linalg.norm(force - (force @ along) * along))
+    return lift, drag, math.atan2(velocity[2], velocity[0])
+
+
+@pytest.mark.slow
+def test_glider_released_at_trim_flies_a_steady_glide() -> None:
+    trim = glide_trim(GLIDER, DT)
+    # Steady lattice trim of this glider: about 9.6 m/s, L/D about 60 (induced drag only).
+    assert 5.0 < trim.speed < 15.0 and trim.lift_to_drag > 10.0
+    n_steps = 120  # 0.6 s, 41 reference chords; the phugoid period pi*sqrt(2)*V/g is ~4.4 s
+    outcome = in_process_run(GLIDER, trim.state(), n_steps)
+    assert outcome.status == "ok", outcome.message
+    assert outcome.capped_steps == 0
+    weight = 0.3 * STANDARD_GRAVITY
+    # After the impulsive-start (Wagner) transient, the last third of the run:
+    for record in outcome.records[2 * n_steps // 3 :]:
+        lift, drag, gamma = lift_drag_flight_path(record)
+        assert lift == pytest.approx(weight, rel=0.03)
+        # The unsteady drag/lift ratio approaches the steady trim value ...
+        assert math.atan2(drag, lift) == pytest.approx(trim.glide_angle, abs=math.radians(0.1))
+        # ... and the flight path follows it, apart from the phugoid that the lift
+        # deficit of the impulsive start excites: ~10% of W lost for ~0.2 s sinks the
+        # glider by ~0.2 m/s, ~1 deg of path angle at 9.6 m/s, and the phugoid
+        # (damping ratio ~1.06/(L/D) ~ 0.02, period ~4.4 s) keeps it for many seconds.
+        assert abs(gamma - math.atan2(drag, lift)) < math.radians(1.5)
+        assert float(np.linalg.norm(record.state[6:9])) == pytest.approx(trim.speed, rel=0.01)
+        assert abs(record.state[10]) < 0.05  # pitch rate, rad/s
+    # The strong step did its job on every step: the official load matches the interval load.
+    assert max(r.load_mismatch for r in outcome.records) < 1e-3
+
+
+@pytest.mark.slow
+def test_flapping_vehicle_runs_with_no_capped_steps() -> None:
+    from flapcosim.conventions import make_state
+
+    x0 = make_state(theta=(0.0, math.radians(2.0), 0.0), v=(8.0, 0.0, 0.0))
+    outcome = in_process_run(FLAPPER, x0, 50)  # one flap cycle at 4 Hz
+    assert outcome.status == "ok", outcome.message
+    assert outcome.capped_steps == 0
+    iterations = [r.iterations for r in outcome.records]
+    assert 1 <= min(iterations) and max(iterations) <= 8
+    # The flapping shows in the loads: the vertical force swings through the cycle.
+    vertical = np.array([r.load[2] for r in outcome.records])
+    assert vertical.max() - vertical.min() > 0.5
+
+
+@pytest.fixture(scope="module")
+def fresh_fmus(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("fmus")
+    for module in ("flapcosim.slaves.build_aero_fmu", "flapcosim.slaves.build_structure_fmus"):
+        build = subprocess.run([sys.executable, "-m", module, str(folder)], capture_output=True, text=True, timeout=600)
+        assert build.returncode == 0, build.stdout + build.stderr
+    for name in ("flapcosim_aero.fmu", "flapcosim_mujoco_body.fmu", "flapcosim_c_rigid_body.fmu"):
+        assert (folder / name).is_file(), name
+    return folder
+
+
+SCENARIO = """
+[scenario]
+vehicle = "{vehicle}"
+dt = 0.005
+duration = {duration}
+[initial]
+velocity = [8.0, 0.0, 0.3]
+euler_deg = [1.0, 2.0, 3.0]
+omega = [0.1, -0.2, 0.05]
+[structure]
+kind = "mujoco"
+[aerodynamics]
+kind = "in_process"
+"""
+
+
+def run_cli(scenario: Path, out: Path, fmu_dir: Path, *args: str) -> dict:
+    env = dict(os.environ, FLAPCOSIM_FMU_DIR=str(fmu_dir))
+    run = subprocess.run([*FLAPCOSIM, "run", str(scenario), "--out", str(out), "--quiet", "--no-plots", *args],
+                         capture_output=True, text=True, timeout=900, env=env)
+    assert run.returncode == 0, run.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "ok", summary["message"]
+    return summary
+
+
+def trajectory(out: Path) -> np.ndarray:
+    data = read_time_history(out)
+    columns = [k for k in data if k.startswith(("p_", "phi", "theta", "psi", "v_", "omega"))]
+    return np.column_stack([data[k] for k in columns])
+
+
+@pytest.mark.slow
+def test_fmu_paths_match_the_in_process_path(fresh_fmus: Path, tmp_path: Path) -> None:
+    # A non-trivial initial attitude and rates so that every state block moves.
+    scenario = tmp_path / "flap.toml"
+    scenario.write_text(SCENARIO.format(vehicle=FLAPPER, duration=0.05))
+    runs = {
+        "in_process": (),
+        "aero_fmu": ("--aero", "fmu"),
+        "mujoco_fmu": ("--structure", "mujoco_fmu"),
+        "both_fmus": ("--aero", "fmu", "--structure", "mujoco_fmu"),
+        "c_fmu": ("--structure", "c_fmu"),
+        "aero_fmu_c_fmu_by_path": ("--aero", "fmu", "--structure", str(fresh_fmus / "flapcosim_c_rigid_body.fmu")),
+    }
+    results = {}
+    for name, args in runs.items():
+        summary = run_cli(scenario, tmp_path / name, fresh_fmus, *args)
+        assert summary["steps_done"] == 10 and summary["capped_steps"] == 0
+        results[name] = (trajectory(tmp_path / name), summary)
+    reference = results["in_process"][0]
+    # The aerodynamics FMU and the MuJoCo FMU run the same code as in process: bit-identical.
+    for name in ("aero_fmu", "mujoco_fmu", "both_fmus"):
+        assert np.array_equal(results[name][0], reference), name
+    # The C rigid body has its own RK4: the same trajectory to round-off.
+    for name in ("c_fmu", "aero_fmu_c_fmu_by_path"):
+        np.testing.assert_allclose(results[name][0], reference, rtol=1e-10, atol=1e-12, err_msg=name)
+        assert results[name][1]["components"]["structure"].endswith("flapcosim_c_rigid_body.fmu")
+    assert results["both_fmus"][1]["wall_time_total_s"]["fmi"] > 0.0
+
+
+@pytest.mark.slow
+def test_default_scenario_runs_through_both_fmus(fresh_fmus: Path, tmp_path: Path) -> None:
+    out = tmp_path / "default"
+    summary = run_cli(MODELS / "default_flapper.toml", out, fresh_fmus, "--duration", "0.03")
+    assert summary["components"]["aerodynamics"].startswith("FMU ")
+    assert summary["components"]["structure"].startswith("FMU ")
+    assert summary["steps_done"] == 6 and summary["capped_steps"] == 0
