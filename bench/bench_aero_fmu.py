@@ -1,0 +1,223 @@
+"""Benchmark: the aero FMU's FMI layer against the same step called in process.
+
+    python bench/bench_aero_fmu.py [--rows 100] [--repeats 60]
+
+For 4x8 and 8x16 panels (flat rectangular flapping wing, mirrored halves) with a
+wake of `--rows` rows, prints per doStep:
+- the in-process `solver.step` from a snapshot whose induced transport is cached;
+- the FMU cycle a strong-coupling master runs per trial: setFMUstate + setReal(12) +
+  doStep + getReal(6), and the per-step getFMUstate + freeFMUstate;
+- the FMI layer inside that cycle (cycle time minus the core step timed inside the
+  same call), as a share of the in-process step (target < 2% at 8x16), plus the
+  wrapper calls alone;
+- a trial step from a snapshot whose transport is cached vs one that must compute it.
+All samples are interleaved and reduced by their median (best-of also shown), so
+background load hits both sides alike; ratios are against the in-process baseline
+of the same run.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+DT = 1.0e-3
+VEHICLE = """\
+name = "bench wing {nc}x{n_total}"
+[[wing]]
+name = "main"
+chordwise_panels = {nc}
+spanwise_panels = {ns}
+mirror = true
+[[wing.section]]
+leading_edge = [0.0, 0.0, 0.0]
+chord = 0.05
+[[wing.section]]
+leading_edge = [0.0, 0.1, 0.0]
+chord = 0.05
+[wing.kinematics.flap]
+amplitude = 30.0
+frequency = 10.0
+[mass]
+mass = 0.03
+cg = [0.0125, 0.0, 0.0]
+inertia = [[1e-5, 0, 0], [0, 2e-5, 0], [0, 0, 2.5e-5]]
+"""
+STATE_VRS = list(range(12))
+LOAD_VRS = list(range(12, 18))
+
+
+def state(n: int, trial: int = 0) -> np.ndarray:
+    x = np.zeros(12)
+    x[0], x[4], x[6] = 3.0 * n * DT, 0.05, 3.0
+    x[8] = 0.01 * trial  # distinct trial states
+    return x
+
+
+def build(folder: Path, nc: int, ns: int) -> tuple[Path, Path]:
+    vehicle = folder / f"bench_{nc}x{2 * ns}.toml"
+    vehicle.write_text(VEHICLE.format(nc=nc, ns=ns, n_total=2 * ns))
+    out = folder / f"build_{nc}x{2 * ns}"
+    subprocess.run([sys.executable, "-m", "flapcosim.slaves.build_aero_fmu", str(out), "--vehicle", str(vehicle),
+                    "--dt", repr(DT)], check=True, capture_output=True)
+    return out / "flapcosim_aero.fmu", vehicle
+
+
+def median_us(samples: list[float]) -> float:
+    return 1e6 * statistics.median(samples)
+
+
+def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[str, float]:
+    from fmpy import extract, instantiate_fmu, read_model_description
+
+    from flapcosim.aerodynamics.solver import build_aero_model, induced_transport, initial_snapshot, step
+    from flapcosim.aerodynamics.vehicle import load_vehicle
+
+    fmu_path, vehicle = build(folder, nc, ns)
+    # in process: grow the wake to `rows` rows
+    model = build_aero_model(load_vehicle(vehicle), DT)
+    snap, _ = initial_snapshot(model, state(0))
+    for n in range(rows):
+        snap, _ = step(model, snap, state(n + 1))
+    assert snap.wake_rows == rows
+    # the FMU: same run
+    md = read_model_description(str(fmu_path))
+    fmu = instantiate_fmu(extract(str(fmu_path)), md)
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.setReal(STATE_VRS, list(state(0)))
+    fmu.exitInitializationMode()
+    for n in range(rows):
+        fmu.setReal(STATE_VRS, list(state(n + 1)))
+        fmu.doStep(n * DT, DT)
+    t_n = rows * DT
+    saved = fmu.getFMUstate()
+    x_trial = state(rows + 1, 1)
+    inputs = list(x_trial)
+    induced_transport(model, snap)  # cache it, as the first trial of a step does
+    fmu.setReal(STATE_VRS, inputs)
+    fmu.doStep(t_n, DT)  # ditto inside the FMU
+    ref = step(model, snap, x_trial)[1].vector()
+    assert np.array_equal(np.array(fmu.getReal(LOAD_VRS)), ref)
+
+    # The FMU runs in this interpreter and looks `solver.step` up at each doStep, so a
+    # timing shim around it splits every FMU cycle into the core step and the FMI
+    # layer around it, sample by sample: robust against background load.
+    import flapcosim.aerodynamics.solver as solver_module
+
+    inner: list[float] = []
+    original = solver_module.step
+    clock = time.perf_counter
+
+    def timed_step(*a):
+        t0 = clock()
+        result = original(*a)
+        inner.append(clock() - t0)
+        return result
+
+    s_inproc, s_fmu, s_layer, s_wrap, s_getfree, s_cold, s_transport = [], [], [], [], [], [], []
+    for _ in range(repeats):
+        t0 = clock()
+        step(model, snap, x_trial)
+        s_inproc.append(clock() - t0)
+
+        solver_module.step = timed_step
+        try:
+            t0 = clock()
+            fmu.setFMUstate(saved)
+            fmu.setReal(STATE_VRS, inputs)
+            fmu.doStep(t_n, DT)
+            fmu.getReal(LOAD_VRS)
+            extra = fmu.getFMUstate()  # once per step in a master, counted per trial here
+            fmu.freeFMUstate(extra)
+            total = clock() - t0
+        finally:
+            solver_module.step = original
+        s_fmu.append(total)
+        s_layer.append(total - inner.pop())
+
+        t0 = clock()  # the wrapper calls alone (no doStep)
+        fmu.setFMUstate(saved)
+        fmu.setReal(STATE_VRS, inputs)
+        fmu.getReal(LOAD_VRS)
+        s_wrap.append(clock() - t0)
+
+        t0 = clock()
+        extra = fmu.getFMUstate()
+        fmu.freeFMUstate(extra)
+        s_getfree.append(clock() - t0)
+
+        cold = dataclasses.replace(snap, _cache={})  # same snapshot, transport not computed yet
+        t0 = clock()
+        step(model, cold, x_trial)
+        s_cold.append(clock() - t0)
+
+        cold = dataclasses.replace(snap, _cache={})
+        t0 = clock()
+        induced_transport(model, cold)
+        s_transport.append(clock() - t0)
+    fmu.freeFMUstate(saved)
+    fmu.terminate()
+    fmu.freeInstance()
+    return {
+        "inproc": median_us(s_inproc),
+        "inproc_min": 1e6 * min(s_inproc),
+        "fmu": median_us(s_fmu),
+        "layer": median_us(s_layer),
+        "layer_max": 1e6 * max(s_layer),
+        "wrap": median_us(s_wrap),
+        "getfree": median_us(s_getfree),
+        "cold": median_us(s_cold),
+        "cold_min": 1e6 * min(s_cold),
+        "transport": median_us(s_transport),
+        "transport_min": 1e6 * min(s_transport),
+        "panels": model.panel_count,
+        "wake_rings": snap.wake_ring_count,
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rows", type=int, default=100)
+    parser.add_argument("--repeats", type=int, default=60)
+    args = parser.parse_args()
+    import numba
+
+    print(f"aero FMU benchmark: wake {args.rows} rows, {args.repeats} interleaved repeats, median; "
+          f"{os.cpu_count()} CPUs, numba {numba.get_num_threads()} threads")
+    with tempfile.TemporaryDirectory(prefix="bench_aero_fmu_") as tmp:
+        for nc, ns in ((4, 4), (8, 8)):
+            r = bench_case(Path(tmp), nc, ns, args.rows, args.repeats)
+            base = r["inproc"]
+            print(f"\n{nc}x{2 * ns} panels ({r['panels']} rings), wake {r['wake_rings']} rings "
+                  "(median us; ratio to the in-process step)")
+            rows_out = (
+                ("in-process step, transport cached", base, f"1.000  (best {r['inproc_min']:.0f} us)"),
+                ("FMU trial cycle: set-state, set(12), doStep, get(6), get+free state", r["fmu"],
+                 f"{r['fmu'] / base:.3f}"),
+                ("  FMI layer in that cycle (cycle - core step, per sample)", r["layer"],
+                 f"{r['layer'] / base:.2%} of a step (worst sample {r['layer_max']:.0f} us)"),
+                ("  set-state + set(12) + get(6) alone", r["wrap"], f"{r['wrap'] / base:.3%}"),
+                ("  get-state + free alone", r["getfree"], f"{r['getfree'] / base:.3%}"),
+                ("trial step, transport NOT cached", r["cold"],
+                 f"{r['cold'] / base:.3f}  (best {r['cold_min']:.0f} us)"),
+                ("induced transport alone", r["transport"],
+                 f"{r['transport'] / base:.3f}  (best {r['transport_min']:.0f} us)"),
+            )
+            for label, value, ratio in rows_out:
+                print(f"  {label:<70s} {value:10.1f}  {ratio}")
+    sys.stdout.flush()
+    # pythonfmu's export library can abort at interpreter exit (shared notes)
+    os._exit(0)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,360 @@
+"""The UVLM aerodynamics as an FMI 2.0 co-simulation slave (pythonfmu), with rollback.
+
+The module name is unique on purpose: pythonfmu imports the slave script by its
+module name into the host's interpreter, and two FMUs whose scripts share a name
+would silently run the first one's code. The FMU does not bundle `flapcosim`; the
+importing Python must have it installed (docs/aero_fmu.md).
+
+Semantics (spec/equations.md, "How this maps onto FMI"):
+- the 12 state inputs are the interval-END trial state x^(k)_{n+1};
+- `doStep(t_n, dt)` is one `solver.step(model, snapshot_n, x_end)`; the 6 load
+  outputs become l^(k)_{n+1} (aerodynamic + external, about the CG, Earth axes,
+  no gravity);
+- the FMU state is the immutable snapshot plus the small variable vector, so
+  get/set state are O(1) and every trial from one snapshot reuses its cached
+  induced wake transport.
+
+Errors never raise out of the slave (pythonfmu turns any exception into fmi2Fatal):
+they are logged with status fmi2Error and `do_step` returns False, which pythonfmu
+0.7 reports as fmi2Discard, leaving the FMU state unchanged.
+"""
+from __future__ import annotations
+
+import json
+import math
+import pickle
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Status
+
+from flapcosim.conventions import LOAD_PORT_NAMES, STATE_PORT_NAMES
+
+# Value references: pythonfmu numbers variables in registration order, so the
+# order below IS the VR layout (docs/aero_fmu.md). All Real variables come first
+# so that one numpy array indexed by VR holds every Real value.
+VR_STATE = slice(0, 12)
+VR_LOAD = slice(12, 18)
+COEFFICIENT_NAMES = ("CL", "CD", "CY", "Cl", "Cm", "Cn")
+VR_COEFFICIENTS = slice(18, 24)
+VR_CIRCULATION = 24
+VR_REFERENCE = slice(25, 28)
+VR_DT = 28
+N_REAL = 29
+VR_WAKE_RINGS = 29  # Integer
+VR_VEHICLE_FILE = 30  # String
+# Outputs that a failed initialization leaves undefined (NaN).
+_INIT_OUTPUTS = slice(12, 28)
+
+_STATE_VR_LIST = list(range(12))
+_LOAD_VR_LIST = list(range(12, 18))
+
+DEFAULTS_FILE = "flapcosim_aero_defaults.json"
+FALLBACK_VEHICLE = "flapcosim_aero_vehicle/flapper.toml"
+FALLBACK_DT = 1.0e-3
+# Relative tolerance on time comparisons: a master accumulating t += dt drifts
+# from n*dt by rounding only, far below this.
+_TIME_RTOL = 1.0e-6
+_STATE_MAGIC = b"flapcosim-aero-state-v1"
+
+_STATE_DESCRIPTIONS = {
+    "p": ("CG position, Earth axes, interval-end trial state", "m"),
+    "theta": ("Euler angle (phi, theta, psi; intrinsic z-y-x), interval-end trial state", "rad"),
+    "v": ("CG velocity, Earth axes, interval-end trial state", "m/s"),
+    "omega": ("angular velocity, Earth axes, interval-end trial state", "rad/s"),
+}
+_LOAD_DESCRIPTIONS = {
+    "F": ("aerodynamic + external force at t_{n+1}, Earth axes, no gravity", "N"),
+    "M": ("aerodynamic + external moment about the CG at t_{n+1}, Earth axes", "N.m"),
+}
+
+
+@dataclass(frozen=True, eq=False)
+class AeroFmuState:
+    """What fmi2GetFMUstate holds: the immutable snapshot plus a copy of the Real variables.
+
+    `real` is read-only, so restoring the same state any number of times cannot
+    be corrupted by a later step (set-state copies out of it). The wake ring count
+    and total bound circulation are functions of the snapshot, not stored.
+    """
+
+    snapshot: Any
+    real: np.ndarray
+
+
+def _read_defaults(resources: str | None) -> dict:
+    """Build-time defaults (vehicle file, dt) written by build_aero_fmu into resources/."""
+    if resources:
+        path = Path(resources) / DEFAULTS_FILE
+        if path.is_file():
+            try:
+                return json.loads(path.read_text())
+            except (OSError, ValueError):
+                pass  # a damaged defaults file only loses the defaults
+    return {}
+
+
+class FlapcosimAero(Fmi2Slave):
+    author = "flapcosim"
+    description = (
+        "Unsteady vortex-lattice aerodynamics of a flapping-wing vehicle. Inputs: interval-end "
+        "trial state (Earth axes); outputs: aerodynamic + external load about the CG at t_{n+1} "
+        "(Earth axes, no gravity). Supports rollback (get/set/serialize FMU state)."
+    )
+
+    def __init__(self, **kwargs: Any) -> None:
+        # Cheap on purpose: the builder instantiates the class once, and an FMU
+        # instantiation should not pay for the vehicle or the JIT.
+        super().__init__(**kwargs)
+        defaults = _read_defaults(self.resources)
+        self.vehicle_file: str = str(defaults.get("vehicle_file", FALLBACK_VEHICLE))
+        self._real = np.zeros(N_REAL)
+        self._real[VR_DT] = float(defaults.get("dt", FALLBACK_DT))
+        self._circulation_of: Any = None  # the snapshot _real[VR_CIRCULATION] belongs to
+        self._t_start = 0.0
+        self._model: Any = None
+        self._vehicle: Any = None
+        self._snapshot: Any = None
+        self._init_error: str | None = None
+        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=100 * self._real[VR_DT],
+                                                    step_size=self._real[VR_DT])
+        self._register_ports()
+
+    # ----------------------------------------------------------------- ports
+    def _real_var(self, vr: int, name: str, description: str, settable: bool, **kwargs: Any) -> None:
+        getter = lambda vr=vr: self.get_real([vr])[0]  # noqa: E731  (bind the VR now)
+        setter = (lambda value, vr=vr: self._set_one_real(vr, value)) if settable else None
+        var = Real(name, description=description, getter=getter, setter=setter, **kwargs)
+        self.register_variable(var)
+        assert var.value_reference == vr, (name, var.value_reference, vr)
+
+    def _register_ports(self) -> None:
+        for vr, name in enumerate(STATE_PORT_NAMES):
+            text, unit = _STATE_DESCRIPTIONS[name.split(".")[1].split("[")[0]]
+            self._real_var(vr, name, f"{text} [{unit}]", True, causality=Fmi2Causality.input)
+        for k, name in enumerate(LOAD_PORT_NAMES):
+            text, unit = _LOAD_DESCRIPTIONS[name.split(".")[1].split("[")[0]]
+            self._real_var(12 + k, name, f"{text} [{unit}]", False,
+                           causality=Fmi2Causality.output, initial=Fmi2Initial.exact)
+        for k, name in enumerate(COEFFICIENT_NAMES):
+            axes = "wind axes" if k < 3 else "body axes"
+            self._real_var(18 + k, f"coefficients.{name}",
+                           f"{name} at t_(n+1) ({axes}, the vehicle's reference quantities) [1]", False,
+                           causality=Fmi2Causality.output, initial=Fmi2Initial.exact)
+        self._real_var(VR_CIRCULATION, "wake.total_bound_circulation",
+                       "sum of the bound ring circulations at t_(n+1) [m2/s]", False,
+                       causality=Fmi2Causality.output, initial=Fmi2Initial.exact)
+        for k, (name, unit) in enumerate((("c_ref", "m"), ("s_ref", "m2"), ("b_ref", "m"))):
+            self._real_var(25 + k, f"reference.{name}",
+                           f"vehicle reference {name} (valid after initialization) [{unit}]", False,
+                           causality=Fmi2Causality.output, initial=Fmi2Initial.exact)
+        self._real_var(VR_DT, "dt", "the FMU's fixed communication step size [s]", True,
+                       causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed)
+        wake = Integer("wake.ring_count", description="number of wake vortex rings at t_(n+1) [1]",
+                       causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
+                       initial=Fmi2Initial.exact, getter=self._wake_ring_count)
+        self.register_variable(wake)
+        assert wake.value_reference == VR_WAKE_RINGS
+        vehicle = String("vehicle_file",
+                         description="vehicle TOML file; a relative path resolves against the FMU's "
+                                     "resources folder, then the current directory",
+                         causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                         getter=lambda: self.vehicle_file, setter=self._set_vehicle_file)
+        self.register_variable(vehicle)
+        assert vehicle.value_reference == VR_VEHICLE_FILE
+
+    def _set_one_real(self, vr: int, value: float) -> None:
+        if vr == VR_DT and self._model is not None:
+            # A fixed parameter cannot change after initialization; ignoring with a
+            # message beats raising (which pythonfmu turns into fmi2Fatal).
+            self.log(f"dt is a fixed parameter; ignoring dt = {value!r} set after initialization",
+                     Fmi2Status.warning)
+            return
+        self._real[vr] = value
+
+    def _set_vehicle_file(self, value: str) -> None:
+        if self._model is not None:
+            self.log(f"vehicle_file is a fixed parameter; ignoring {value!r} set after initialization",
+                     Fmi2Status.warning)
+            return
+        self.vehicle_file = str(value)
+
+    # Contiguous VRs: one numpy slice instead of a Python getter/setter per scalar.
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        if vrs == _STATE_VR_LIST:
+            self._real[VR_STATE] = values
+            return
+        super().set_real(vrs, values)
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        if vrs == _LOAD_VR_LIST:
+            return self._real[VR_LOAD].tolist()
+        if VR_CIRCULATION in vrs:
+            self._refresh_circulation()
+        if all(0 <= vr < N_REAL for vr in vrs):
+            return self._real[vrs].tolist()
+        return super().get_real(vrs)
+
+    # Diagnostics that only a curious master reads are computed on request, not
+    # in every trial doStep.
+    def _refresh_circulation(self) -> None:
+        if self._circulation_of is not self._snapshot:
+            self._circulation_of = self._snapshot
+            self._real[VR_CIRCULATION] = (math.nan if self._snapshot is None
+                                          else self._snapshot.total_bound_circulation(self._model))
+
+    def _wake_ring_count(self) -> int:
+        return 0 if self._snapshot is None else int(self._snapshot.wake_ring_count)
+
+    # ------------------------------------------------------------ lifecycle
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
+        self._t_start = float(start_time)
+
+    def resolve_vehicle_path(self) -> Path:
+        """Absolute path of `vehicle_file`: as given, else resources/, else the CWD."""
+        path = Path(self.vehicle_file).expanduser()
+        if path.is_absolute():
+            return path
+        if self.resources:
+            candidate = Path(self.resources) / path
+            if candidate.exists():
+                return candidate
+        return Path.cwd() / path
+
+    def exit_initialization_mode(self) -> None:
+        # pythonfmu 0.7 ignores this method's return value and turns exceptions
+        # into fmi2Fatal; a failure is therefore logged (fmi2Error) and remembered,
+        # the loads become NaN, and every doStep reports it (fmi2Discard).
+        try:
+            self._initialize()
+            self._init_error = None
+        except Exception as exc:  # noqa: BLE001 - anything else would be fmi2Fatal
+            self._init_error = f"initialization failed: {_describe(exc)}"
+            self._model = self._snapshot = None
+            self._real[_INIT_OUTPUTS] = math.nan
+            self._circulation_of = None
+            self.log(self._init_error, Fmi2Status.error)
+
+    def _initialize(self) -> None:
+        # Imported here, not at module level: the builder imports this script and
+        # instantiates the class, and neither needs the solver or the JIT.
+        from flapcosim.aerodynamics.solver import build_aero_model, initial_snapshot
+        from flapcosim.aerodynamics.vehicle import load_vehicle
+
+        dt = float(self._real[VR_DT])
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"parameter dt = {dt!r} must be a positive finite step size [s]")
+        path = self.resolve_vehicle_path()
+        vehicle = load_vehicle(path)
+        model = build_aero_model(vehicle, dt)
+        # validates x0 (finite, Euler angles in (-180, 180]); the lazy JIT happens here
+        snapshot, load = initial_snapshot(model, self._real[VR_STATE].copy(), self._t_start)
+        self._vehicle, self._model = vehicle, model
+        self._real[VR_REFERENCE] = (vehicle.reference.c_ref, vehicle.reference.s_ref, vehicle.reference.b_ref)
+        self._publish(snapshot, load)
+        self.log(f"initialized: vehicle {path}, dt = {dt!r} s, t0 = {self._t_start!r} s", Fmi2Status.ok)
+
+    def _publish(self, snapshot: Any, load: Any) -> None:
+        """Make `snapshot` current and its load the outputs."""
+        self._snapshot = snapshot
+        self._real[VR_LOAD] = load.vector()
+        coefficients = load.coefficients
+        self._real[VR_COEFFICIENTS] = [coefficients[name] for name in COEFFICIENT_NAMES]
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._snapshot is None:
+            return self._fail(self._init_error or "doStep before a successful exitInitializationMode")
+        dt = float(self._real[VR_DT])
+        if abs(step_size - dt) > _TIME_RTOL * dt:
+            return self._fail(f"doStep at t = {current_time!r}: communication step size {step_size!r} s "
+                              f"differs from the FMU's fixed dt = {dt!r} s (parameter 'dt')")
+        t_snapshot = float(self._snapshot.t)
+        if abs(current_time - t_snapshot) > _TIME_RTOL * dt:
+            return self._fail(f"doStep at t = {current_time!r}: the FMU state is at t = {t_snapshot!r}; "
+                              "restore the snapshot of that time first (fmi2SetFMUstate)")
+        try:
+            # Looked up per call (a dict lookup): keeps one code path with the
+            # in-process runner and lets a benchmark time the core step inside.
+            from flapcosim.aerodynamics.solver import step
+
+            # The core validates x_end: non-finite components (ValueError) and Euler
+            # angles outside (-180, 180] (OrientationError), naming the ports.
+            snapshot, load = step(self._model, self._snapshot, self._real[VR_STATE].copy())
+        except Exception as exc:  # noqa: BLE001 - an exception would be fmi2Fatal
+            return self._fail(f"doStep at t = {current_time!r} failed: {_describe(exc)}")
+        self._publish(snapshot, load)
+        return True
+
+    def _fail(self, message: str) -> bool:
+        """Log an error; returning False from do_step leaves the state unchanged."""
+        self.log(message, Fmi2Status.error)
+        return False
+
+    # ------------------------------------------------------------- FMU state
+    def _get_fmu_state(self) -> AeroFmuState:
+        real = self._real.copy()
+        real.flags.writeable = False
+        return AeroFmuState(self._snapshot, real)
+
+    def _set_fmu_state(self, state: AeroFmuState) -> None:
+        # The snapshot is immutable, so the reference is safe; the variables are
+        # copied out of the saved array, so the saved state can be restored again.
+        self._snapshot = state.snapshot
+        np.copyto(self._real, state.real)
+        self._circulation_of = None
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: AeroFmuState) -> bytes:
+        # A plain tuple: the slave module is importable under a different name in
+        # another process (FMU resources vs flapcosim.slaves), the solver types are not.
+        payload = (_STATE_MAGIC, state.snapshot, np.array(state.real))
+        return pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> AeroFmuState:
+        magic, snapshot, real = pickle.loads(data)
+        if magic != _STATE_MAGIC:
+            raise ValueError("not a serialized flapcosim aero FMU state")
+        real.flags.writeable = False
+        return AeroFmuState(_refreeze(snapshot), real)
+
+
+def _describe(exc: BaseException) -> str:
+    """Message for the FMU log: the error's own text, its type when that is unclear."""
+    text = str(exc)
+    known = ("VehicleFileError", "OrientationError", "ValueError")
+    if type(exc).__name__ in known and text:
+        return text
+    tail = traceback.format_exception_only(type(exc), exc)[-1].strip()
+    return tail
+
+
+def _refreeze(obj: Any, _depth: int = 0) -> Any:
+    """Mark the numpy arrays of an unpickled snapshot read-only again.
+
+    Pickle drops the writeable flag; the snapshot's immutability is what makes
+    reference-keeping rollback safe, so restore it.
+    """
+    if _depth > 4:
+        return obj
+    if isinstance(obj, np.ndarray):
+        obj.flags.writeable = False
+        return obj
+    if isinstance(obj, (tuple, list)):
+        for item in obj:
+            _refreeze(item, _depth + 1)
+        return obj
+    if isinstance(obj, dict):
+        for item in obj.values():
+            _refreeze(item, _depth + 1)
+        return obj
+    fields = getattr(obj, "__dataclass_fields__", None)
+    if fields is not None:
+        for name in fields:
+            _refreeze(getattr(obj, name, None), _depth + 1)
+    return obj
