@@ -58,7 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, help="simulated time [s], overrides the scenario")
     run.add_argument("--fmu-dir", help=f"folder to look for FMUs in first (also ${FMU_DIR_ENV})")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    run.add_argument("--log-level", default="WARNING", help="logging level (DEBUG logs every sub-iteration)")
+    run.add_argument("--log-level", default="WARNING", type=str.upper, choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+                     help="logging level (DEBUG logs |D r| and lambda of every sub-iteration)")
 
     plot = commands.add_parser("plot", help="(re)draw the PNG plots of a results folder")
     plot.add_argument("results_dir")
@@ -89,7 +90,11 @@ def execute(scenario: Scenario, quiet: bool = False, plots: bool = True, stream=
     """Run a scenario end to end, writing results; returns (exit status, whether FMUs were loaded)."""
     stream = stream if stream is not None else sys.stderr
     out_dir = scenario.output_dir()
-    writer = ResultsWriter(out_dir)
+    try:
+        writer = ResultsWriter(out_dir)
+    except OSError as exc:
+        stream.write(f"error: cannot write results to {out_dir}: {exc}\n")
+        return EXIT_ERROR, False
     statistics = StepStatistics()
     progress = ProgressBar(scenario.n_steps, stream=stream)
     observers = [writer, statistics] if quiet else [writer, statistics, progress]
@@ -160,7 +165,7 @@ def execute(scenario: Scenario, quiet: bool = False, plots: bool = True, stream=
 
 
 def _run_command(args: argparse.Namespace) -> tuple[int, bool]:
-    logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
     if args.fmu_dir:
         os.environ[FMU_DIR_ENV] = str(Path(args.fmu_dir).resolve())
     try:

@@ -107,3 +107,20 @@ def test_missing_default_fmu_is_reported(scenario_file: Path, tmp_path: Path) ->
         capture_output=True, text=True, timeout=600, env=env_free,
     )
     assert run.returncode == 2 and "--aero-fmu" in run.stderr and "no such file" in run.stderr
+
+
+def test_unwritable_output_is_a_clear_error(scenario_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    assert main(["run", str(scenario_file), "--out", str(blocker / "out")]) == 1
+    assert "cannot write results to" in capsys.readouterr().err
+
+
+def test_debug_log_shows_every_sub_iteration(scenario_file: Path, tmp_path: Path) -> None:
+    run = flapcosim("run", str(scenario_file), "--out", str(tmp_path / "dbg"), "--quiet", "--no-plots",
+                    "--duration", "0.005", "--log-level", "debug")
+    assert run.returncode == 0, run.stderr
+    lines = [line for line in run.stderr.splitlines() if "flapcosim_runner.coupling" in line]
+    data = read_time_history(tmp_path / "dbg")
+    assert len(lines) == int(data["K"][1]) + 1  # K updates with lambda, then the accepting test
+    assert "lambda=0.5" in lines[0] and "accepted" in lines[-1]

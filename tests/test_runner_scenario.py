@@ -106,12 +106,20 @@ def test_fmu_lookup_uses_the_environment_folder_first(tmp_path: Path, monkeypatc
         find_fmu("flapcosim_nothing.fmu")
 
 
-@pytest.mark.parametrize("name", ["default_flapper.toml"])
-def test_shipped_scenarios_parse(name: str) -> None:
-    scenario = load_scenario(MODELS / name)
-    assert scenario.vehicle.is_file()
+def test_default_scenario_flies_a_flapper_through_both_fmus() -> None:
+    scenario = load_scenario(MODELS / "default_flapper.toml")
+    assert scenario.vehicle == (MODELS / "flapper.toml").resolve() and scenario.vehicle.is_file()
     assert scenario.aero.kind == "fmu" and scenario.structure.kind == "mujoco_fmu"
     assert 0.9 <= scenario.duration <= 1.1 and scenario.coupling.mode == "strong"
+
+
+def test_glider_scenario_starts_at_the_glide_trim() -> None:
+    from flapcosim_runner.trim import glide_trim
+
+    scenario = load_scenario(MODELS / "glider_scenario.toml")
+    trim = glide_trim(scenario.vehicle, scenario.dt)
+    # The file holds the trim to 4-5 digits: re-trim when glider.toml changes.
+    np.testing.assert_allclose(scenario.initial_state(), trim.state(), rtol=0, atol=2e-5)
 
 
 def test_parse_without_file_uses_cwd(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
