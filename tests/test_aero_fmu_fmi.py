@@ -488,3 +488,32 @@ def test_vehicle_hook_files_are_bundled(tmp_path):
     for n in range(3):
         assert np.array_equal(inst.step(n * DT, DT, prescribed_state(n + 1)), ref[n + 1])
     inst.close()
+
+
+def test_instantiation_is_cheap():
+    """The builder and every fmi2Instantiate construct the slave: no solver, no numba there."""
+    code = (
+        "import sys\n"
+        "from flapcosim.slaves.flapcosim_aero_fmu import FlapcosimAero\n"
+        "slave = FlapcosimAero(instance_name='x', resources=None)\n"
+        "assert slave.get_real(list(range(12, 18))) == [0.0] * 6\n"
+        "loaded = [m for m in ('numba', 'flapcosim.aerodynamics.solver', 'flapcosim.aerodynamics.kernels')"
+        " if m in sys.modules]\n"
+        "assert not loaded, loaded\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+
+
+def test_time_drift_of_an_accumulating_master_is_accepted(aero_fmu):
+    """t accumulated as t += dt drifts from n*dt by rounding; a whole step off is refused."""
+    fmu, vehicle = aero_fmu
+    _, _, ref = in_process_run(vehicle, 3)
+    inst = FmuInstance(fmu)
+    inst.initialize(prescribed_state(0))
+    t = 0.0
+    for n in range(3):
+        assert np.array_equal(inst.step(t + 1e-12, DT * (1 + 1e-9), prescribed_state(n + 1)), ref[n + 1])
+        t += DT
+    _expect_discard(inst, t + DT, DT, prescribed_state(4), "the FMU state is at t = 0.003")
+    inst.close()

@@ -56,9 +56,11 @@ _LOAD_VR_LIST = list(range(12, 18))
 DEFAULTS_FILE = "flapcosim_aero_defaults.json"
 FALLBACK_VEHICLE = "flapcosim_aero_vehicle/flapper.toml"
 FALLBACK_DT = 1.0e-3
-# Relative tolerance on time comparisons: a master accumulating t += dt drifts
-# from n*dt by rounding only, far below this.
-_TIME_RTOL = 1.0e-6
+# Tolerances, relative to dt. A step size is a difference of two times, off by
+# rounding only; a start time that is not the snapshot's is off by whole steps,
+# while t accumulated as t += dt drifts by rounding that grows with the run.
+_DT_RTOL = 1.0e-6
+_TIME_RTOL = 1.0e-3
 _STATE_MAGIC = b"flapcosim-aero-state-v1"
 
 _STATE_DESCRIPTIONS = {
@@ -270,7 +272,7 @@ class FlapcosimAero(Fmi2Slave):
         if self._snapshot is None:
             return self._fail(self._init_error or "doStep before a successful exitInitializationMode")
         dt = float(self._real[VR_DT])
-        if abs(step_size - dt) > _TIME_RTOL * dt:
+        if abs(step_size - dt) > _DT_RTOL * dt:
             return self._fail(f"doStep at t = {current_time!r}: communication step size {step_size!r} s "
                               f"differs from the FMU's fixed dt = {dt!r} s (parameter 'dt')")
         t_snapshot = float(self._snapshot.t)
