@@ -167,3 +167,55 @@ def test_default_scenario_runs_through_both_fmus(fresh_fmus: Path, tmp_path: Pat
     assert summary["components"]["aerodynamics"].startswith("FMU ")
     assert summary["components"]["structure"].startswith("FMU ")
     assert summary["steps_done"] == 6 and summary["capped_steps"] == 0
+
+
+def test_accepted_state_is_exactly_a_mujoco_step() -> None:
+    """x_{n+1} = S(x_n, l̂_{n+1}) bit-exactly with the real MuJoCo body (model-problem aero, μ = 3)."""
+    from flapcosim.conventions import make_state
+    from flapcosim.structure.rigid_body import MujocoRigidBody
+    from flapcosim_runner.coupling import CouplingStepper
+    from flapcosim_runner.model_problem import AddedMassAero
+
+    x0 = make_state(theta=(0.1, 0.2, 0.3), v=(5.0, 0.5, -0.2), omega=(0.3, -0.1, 0.2))
+    structure = InProcessStructure(MujocoRigidBody(0.3, np.diag([0.0125, 0.0094, 0.0215]), DT, x0=x0))
+    aero = AddedMassAero(added_mass=0.9, force=1.0, damping=0.05, c_ref=0.14)
+    state = structure.initialize(0.0, DT, np.zeros(6))
+    load = aero.initialize(0.0, DT, state)
+    stepper = CouplingStepper(aero, structure, CouplingSettings(), np.ones(12))
+    t = 0.0
+    for n in range(8):
+        before = structure.save()
+        record = stepper.step(n, t, DT, state, load)
+        assert record.iterations >= 2 and not record.capped
+        after = structure.save()
+        structure.restore(before)
+        assert np.array_equal(structure.advance(t, DT, record.interval_load), record.state)
+        structure.restore(after)
+        structure.free(before)
+        structure.free(after)
+        state, load, t = record.state, record.load, record.t
+    assert structure.live_handle_count == 0 and aero.live_handle_count == 0
+
+
+@pytest.mark.slow
+def test_light_uvlm_glider_loose_diverges_strong_does_not(tmp_path: Path) -> None:
+    """The added-mass instability with the real UVLM: the glider at 1/100 of its mass and inertia."""
+    from flapcosim.conventions import make_state
+
+    text = GLIDER.read_text()
+    for old, new in (("mass = 0.3 ", "mass = 0.003 "), ("0.0125", "0.000125"), ("0.0094", "0.000094"), ("0.0215", "0.000215")):
+        assert old in text
+        text = text.replace(old, new)
+    light = tmp_path / "light_glider.toml"
+    light.write_text(text)
+    x0 = make_state(theta=(0.0, math.radians(3.0), 0.0), v=(8.0, 0.0, 0.0))
+    loose = in_process_run(light, x0, 4, mode="loose")
+    assert loose.status == "ok", loose.message
+    # Heave added mass of the wing is several times the body's: the lagged load
+    # overshoots by that factor every step (oracles: loose roots 1 and -m_a/m).
+    heave = [abs(r.state[8]) for r in loose.records]
+    assert heave[2] > 10.0 * heave[0] and heave[2] > 100.0
+    strong = in_process_run(light, x0, 10, k_max=40)
+    assert strong.status == "ok", strong.message
+    assert strong.capped_steps == 0
+    assert all(abs(r.state[8]) < 3.0 for r in strong.records)
