@@ -18,6 +18,7 @@ DEFAULT_FMU_NAMES = {
     "aero": "flapcosim_aero.fmu",
     "mujoco_fmu": "flapcosim_mujoco_body.fmu",
     "c_fmu": "flapcosim_c_rigid_body.fmu",
+    "gimbal_fmu": "flapcosim_gimbal_rig.fmu",
 }
 REPOSITORY_ROOT = Path(__file__).resolve().parents[1]
 

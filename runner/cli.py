@@ -51,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", nargs="?", help="scenario TOML file")
     run.add_argument("--out", help="results folder (default: the scenario's output, else results/<name>)")
     run.add_argument("--quiet", action="store_true", help="no progress bar, no final report")
-    run.add_argument("--structure", help="mujoco | mujoco_fmu | c_fmu | path/to/structural.fmu")
+    run.add_argument("--structure", help="mujoco | mujoco_fmu | c_fmu | gimbal_fmu | path/to/structural.fmu")
     run.add_argument("--aero", choices=("fmu", "in_process"), help="aerodynamics as the FMU or in process")
     run.add_argument("--aero-fmu", help="path to the aerodynamics FMU (implies --aero fmu)")
     run.add_argument("--mode", choices=("strong", "loose"), help="coupling mode")

@@ -19,7 +19,7 @@
     eps_rel = 1e-6, eps_abs = 1e-10, lambda_init = 0.5, eps_div = 1e-20, k_max = 20
 
     [structure]
-    kind = "mujoco_fmu"               # mujoco (in process) | mujoco_fmu | c_fmu | path/to/any.fmu
+    kind = "mujoco_fmu"               # mujoco (in process) | mujoco_fmu | c_fmu | gimbal_fmu | path/to/any.fmu
     fmu = "..."                       # optional explicit FMU path for mujoco_fmu / c_fmu
     substeps = 1                      # MuJoCo steps per dt
 
@@ -43,7 +43,7 @@ from flapcosim.conventions import make_state
 
 from .coupling import ACCELERATORS, MODES, CouplingSettings
 
-STRUCTURE_KINDS = ("mujoco", "mujoco_fmu", "c_fmu")
+STRUCTURE_KINDS = ("mujoco", "mujoco_fmu", "c_fmu", "gimbal_fmu")
 AERO_KINDS = ("fmu", "in_process")
 # A run of more steps than this is almost certainly a unit mistake in dt or duration.
 MAX_STEPS = 10_000_000

@@ -219,3 +219,23 @@ def test_light_uvlm_glider_loose_diverges_strong_does_not(tmp_path: Path) -> Non
     assert strong.status == "ok", strong.message
     assert strong.capped_steps == 0
     assert all(abs(r.state[8]) < 3.0 for r in strong.records)
+
+
+@pytest.mark.slow
+def test_gimbal_rig_fmu_on_the_command_line(fresh_fmus: Path, tmp_path: Path) -> None:
+    """The gimbal rig (CG carried uniformly, rotations free): the glider weathercocks in pitch."""
+    scenario = tmp_path / "gimbal.toml"
+    scenario.write_text(
+        SCENARIO.format(vehicle=GLIDER, duration=0.1)
+        .replace("velocity = [8.0, 0.0, 0.3]", "velocity = [9.6, 0.0, 0.0]")
+        .replace("euler_deg = [1.0, 2.0, 3.0]", "euler_deg = [0.0, 5.0, 0.0]")
+        .replace("omega = [0.1, -0.2, 0.05]", "omega = [0.0, 0.0, 0.0]")
+    )
+    out = tmp_path / "gimbal"
+    summary = run_cli(scenario, out, fresh_fmus, "--structure", "gimbal_fmu")
+    assert summary["components"]["structure"].endswith("flapcosim_gimbal_rig.fmu")
+    data = read_time_history(out)
+    np.testing.assert_allclose(data["p_x_m"], 9.6 * data["t_s"], rtol=0, atol=1e-12)
+    assert np.all(data["p_z_m"] == 0.0)
+    # Nose-up start above the 2.2 deg trim: a stable glider pitches down towards it.
+    assert data["omega_y_rad_s"][5] < 0.0 and math.radians(2.0) < data["theta_rad"][-1] < math.radians(4.5)
