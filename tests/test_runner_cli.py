@@ -124,3 +124,26 @@ def test_debug_log_shows_every_sub_iteration(scenario_file: Path, tmp_path: Path
     data = read_time_history(tmp_path / "dbg")
     assert len(lines) == int(data["K"][1]) + 1  # K updates with lambda, then the accepting test
     assert "lambda=0.5" in lines[0] and "accepted" in lines[-1]
+
+
+def test_ctrl_c_keeps_everything_written(scenario_file: Path, tmp_path: Path) -> None:
+    import signal
+    import time
+
+    out = tmp_path / "interrupted"
+    process = subprocess.Popen([*FLAPCOSIM, "run", str(scenario_file), "--out", str(out), "--duration", "5.0", "--no-plots"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    history = out / "time_history.csv"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline:
+        if history.is_file() and len(history.read_text().splitlines()) >= 5:  # header, t0, 3 steps
+            break
+        time.sleep(0.05)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=300)
+    assert process.returncode == 130, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted"
+    data = read_time_history(out)
+    assert summary["steps_done"] == len(data["step"]) - 1 >= 3
+    assert "interrupted" in err
