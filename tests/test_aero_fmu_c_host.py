@@ -2,7 +2,8 @@
 
 The C program dlopens the FMU's binary, runs 6 steps with a save / trial / restore
 at every step and prints the loads with 17 digits; they must equal the in-process
-core bit for bit. It also checks that a wrong step size returns fmi2Discard.
+core bit for bit. It also checks that a wrong step size returns fmi2Error (the
+status shim in front of pythonfmu's library, which would say fmi2Discard).
 """
 from __future__ import annotations
 
@@ -132,5 +133,5 @@ def test_c_host_with_environment_recipe(tmp_path_factory, tmp_path):
     loads = np.array([[float(v) for v in line.split()[1:]] for line in lines if line.startswith("L ")])
     assert loads.shape == (steps + 1, 6)
     assert np.array_equal(loads, ref)
-    assert "WRONG_DT_STATUS 2" in lines  # fmi2Discard
+    assert "WRONG_DT_STATUS 3" in lines  # fmi2Error
     assert "communication step size" in result.stderr

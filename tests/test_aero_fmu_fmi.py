@@ -16,7 +16,7 @@ from fmpy.validation import validate_fmu
 
 from test_aero_fmu_support import DT, LOAD_VRS, STATE_VRS, FmuInstance, build_fmu, in_process_run, prescribed_state
 
-FMI2_DISCARD = 2
+FMI2_ERROR = 3
 
 
 @pytest.fixture(scope="session")
@@ -32,6 +32,9 @@ def test_build_layout_and_model_description(aero_fmu):
         assert zf.read("resources/slavemodule.txt").decode().strip() == "flapcosim_aero_fmu"
         assert "resources/flapcosim_aero_vehicle/vehicle_a.toml" in names
         assert not any(n.startswith("resources/flapcosim/") for n in names), "flapcosim must not be bundled"
+        # linux64: the status shim in front of pythonfmu's renamed library, told fmu.error's VR
+        assert {"binaries/linux64/FlapcosimAero.so", "binaries/linux64/FlapcosimAero_pythonfmu.so"} <= names
+        assert "error_flag_vr = 31" in zf.read("resources/flapcosim_status.txt").decode()
     md = fmpy.read_model_description(str(fmu))
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
     by_vr = {v.valueReference: v for v in md.modelVariables}
@@ -48,6 +51,9 @@ def test_build_layout_and_model_description(aero_fmu):
     for name in ("coefficients.CL", "coefficients.Cn", "wake.ring_count", "wake.total_bound_circulation",
                  "reference.c_ref", "reference.s_ref", "reference.b_ref"):
         assert names[name].causality == "output"
+    flag = names["fmu.error"]
+    assert (flag.valueReference, flag.type, flag.causality, flag.initial, flag.start) == (31, "Integer", "output",
+                                                                                         "exact", "0")
 
 
 def test_validate_fmu_reports_no_problems(aero_fmu):
@@ -306,14 +312,16 @@ def test_aero_and_mujoco_fmus_in_one_process(aero_fmu, tmp_path):
 # ---------------------------------------------------------------- errors
 
 
-def _expect_discard(inst: FmuInstance, t: float, dt: float, x: np.ndarray, *fragments: str) -> None:
+def _expect_error(inst: FmuInstance, t: float, dt: float, x: np.ndarray, *fragments: str) -> None:
     before = len(inst.messages)
     inst.slave.setReal(STATE_VRS, list(x))
     with pytest.raises(FMICallException) as info:
         inst.slave.doStep(t, dt)
-    assert info.value.status == FMI2_DISCARD  # pythonfmu 0.7 maps do_step() -> False to fmi2Discard
+    # fmi2Error: the status shim turns pythonfmu's Discard (do_step() -> False) into Error
+    assert info.value.status == FMI2_ERROR
+    assert inst.slave.getInteger([inst.vr["fmu.error"]]) == [1]
     new = inst.messages[before:]
-    assert len(new) == 1 and new[0][0] == 3, new  # logged with status fmi2Error
+    assert len(new) == 1 and new[0][0] == FMI2_ERROR, new  # logged with status fmi2Error
     for fragment in fragments:
         assert fragment in new[0][1], (fragment, new[0][1])
 
@@ -326,23 +334,24 @@ def test_doStep_errors_leave_the_fmu_usable(aero_fmu):
     assert np.array_equal(inst.step(0.0, DT, prescribed_state(1)), ref[1])
     t = DT
     good = prescribed_state(2)
-    _expect_discard(inst, t, 2 * DT, good, "communication step size 0.002", "dt = 0.001")
+    _expect_error(inst, t, 2 * DT, good, "communication step size 0.002", "dt = 0.001")
     nan = good.copy()
     nan[6] = np.nan
-    _expect_discard(inst, t, DT, nan, "non-finite", "state.v[1]")
+    _expect_error(inst, t, DT, nan, "non-finite", "state.v[1]")
     inf = good.copy()
     inf[11] = -np.inf
-    _expect_discard(inst, t, DT, inf, "non-finite", "state.omega[3]")
+    _expect_error(inst, t, DT, inf, "non-finite", "state.omega[3]")
     yaw = good.copy()
     yaw[5] = np.radians(190.0)
-    _expect_discard(inst, t, DT, yaw, "yaw psi", "outside (-180, 180]")
+    _expect_error(inst, t, DT, yaw, "yaw psi", "outside (-180, 180]")
     roll = good.copy()
     roll[3] = -np.pi  # -180 deg is outside (-180, 180]
-    _expect_discard(inst, t, DT, roll, "roll phi", "outside (-180, 180]")
-    _expect_discard(inst, 5 * DT, DT, good, "the FMU state is at t = 0.001")
+    _expect_error(inst, t, DT, roll, "roll phi", "outside (-180, 180]")
+    _expect_error(inst, 5 * DT, DT, good, "the FMU state is at t = 0.001")
     # every failed doStep left the state unchanged: the run continues exactly
     assert np.array_equal(inst.loads(), ref[1])
     assert np.array_equal(inst.step(t, DT, good), ref[2])
+    assert inst.slave.getInteger([inst.vr["fmu.error"]]) == [0]  # cleared by the successful step
     assert np.array_equal(inst.step(2 * DT, DT, prescribed_state(3)), ref[3])
     # +180 deg itself is inside the range
     edge = prescribed_state(4)
@@ -353,7 +362,7 @@ def test_doStep_errors_leave_the_fmu_usable(aero_fmu):
 
 
 def test_failed_step_then_restore_retries(aero_fmu):
-    """A master that saw a discard restores the saved state and retries."""
+    """A master that saw fmi2Error restores the saved state and retries."""
     fmu, vehicle = aero_fmu
     _, _, ref = in_process_run(vehicle, 2)
     inst = FmuInstance(fmu)
@@ -361,7 +370,7 @@ def test_failed_step_then_restore_retries(aero_fmu):
     saved = inst.slave.getFMUstate()
     x = prescribed_state(1)
     x[0] = np.nan
-    _expect_discard(inst, 0.0, DT, x, "non-finite", "state.p[1]")
+    _expect_error(inst, 0.0, DT, x, "non-finite", "state.p[1]")
     inst.slave.setFMUstate(saved)
     assert np.array_equal(inst.step(0.0, DT, prescribed_state(1)), ref[1])
     inst.slave.freeFMUstate(saved)
@@ -387,13 +396,16 @@ def test_bad_vehicle_file_is_an_error_not_fatal(aero_fmu, tmp_path, case, fragme
         path = tmp_path / "broken.toml"
         path.write_text("this is = = not toml")
     inst = FmuInstance(fmu)
-    inst.initialize(prescribed_state(0), vehicle_file=str(path))  # returns fmi2OK: pythonfmu cannot say more
+    with pytest.raises(FMICallException) as info:
+        inst.initialize(prescribed_state(0), vehicle_file=str(path))
+    assert info.value.status == FMI2_ERROR  # the status shim reads fmu.error after exitInitializationMode
+    assert inst.slave.getInteger([inst.vr["fmu.error"]]) == [1]
     errors = inst.errors()
     assert len(errors) == 1, inst.messages
     for fragment in fragments:
         assert fragment in errors[0], (fragment, errors[0])
     assert np.all(np.isnan(inst.loads()))
-    _expect_discard(inst, 0.0, DT, prescribed_state(1), *fragments)
+    _expect_error(inst, 0.0, DT, prescribed_state(1), *fragments)
     inst.close()
 
 
@@ -402,9 +414,11 @@ def test_bad_initial_state_is_an_error(aero_fmu):
     inst = FmuInstance(fmu)
     x0 = prescribed_state(0)
     x0[4] = np.radians(200.0)
-    inst.initialize(x0)
+    with pytest.raises(FMICallException) as info:
+        inst.initialize(x0)
+    assert info.value.status == FMI2_ERROR
     assert len(inst.errors()) == 1 and "pitch theta" in inst.errors()[0] and "initial state" in inst.errors()[0]
-    _expect_discard(inst, 0.0, DT, prescribed_state(1), "initialization failed")
+    _expect_error(inst, 0.0, DT, prescribed_state(1), "initialization failed")
     inst.close()
 
 
@@ -447,10 +461,13 @@ def test_reset_after_failed_initialization_and_fixed_parameters(aero_fmu):
     fmu, vehicle = aero_fmu
     _, _, ref = in_process_run(vehicle, 2)
     inst = FmuInstance(fmu)
-    inst.initialize(prescribed_state(0), vehicle_file="no_such_vehicle.toml")
+    with pytest.raises(FMICallException) as info:
+        inst.initialize(prescribed_state(0), vehicle_file="no_such_vehicle.toml")
+    assert info.value.status == FMI2_ERROR
     assert "vehicle file not found" in inst.errors()[0]
     inst.slave.reset()  # pythonfmu re-creates the slave: back to the build defaults
     inst.initialize(prescribed_state(0))
+    assert inst.slave.getInteger([inst.vr["fmu.error"]]) == [0]
     assert len(inst.errors()) == 1
     # dt and vehicle_file are fixed: changes after initialization are ignored with a warning
     inst.slave.setReal([inst.vr["dt"]], [5 * DT])
@@ -515,5 +532,5 @@ def test_time_drift_of_an_accumulating_master_is_accepted(aero_fmu):
     for n in range(3):
         assert np.array_equal(inst.step(t + 1e-12, DT * (1 + 1e-9), prescribed_state(n + 1)), ref[n + 1])
         t += DT
-    _expect_discard(inst, t + DT, DT, prescribed_state(4), "the FMU state is at t = 0.003")
+    _expect_error(inst, t + DT, DT, prescribed_state(4), "the FMU state is at t = 0.003")
     inst.close()

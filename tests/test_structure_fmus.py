@@ -22,10 +22,10 @@ INERTIA = np.array([[0.12, 0.01, -0.02], [0.01, 0.31, 0.015], [-0.02, 0.015, 0.3
 MASS = 2.5
 X0 = np.array([1.0, -2.0, -30.0, 0.1, 0.2, -0.3, 12.0, 0.5, -1.0, 0.4, -0.7, 1.1])
 WRENCH = np.array([3.0, -1.0, -15.0, 0.02, -0.05, 0.03])
-FMI2_DISCARD, FMI2_ERROR = 2, 3
-# pythonfmu 0.7 maps do_step's False to fmi2Discard (it cannot return fmi2Error without
-# an exception, which it turns into fmi2Fatal); the C FMU returns fmi2Error.
-REFUSED = {"flapcosim_mujoco_body": FMI2_DISCARD, "flapcosim_gimbal_rig": FMI2_DISCARD, "flapcosim_c_rigid_body": FMI2_ERROR}
+FMI2_ERROR = 3
+PYTHON_FMUS = ("flapcosim_mujoco_body", "flapcosim_gimbal_rig")
+# `fmu.error`: the pythonfmu FMUs' flag for the status shim (the C FMU has no such variable).
+ERROR_FLAG = ("fmu.error", 42, "output", "Integer")
 
 
 @pytest.fixture(scope="module")
@@ -126,6 +126,9 @@ def test_same_variables_and_value_references(fmus):
         assert all(by_vr[i].causality == "input" for i in range(6))
         assert [by_vr[i].name for i in range(6, 18)] == list(STATE_PORT_NAMES)
         assert all(by_vr[i].causality == "output" and by_vr[i].initial == "exact" for i in range(6, 18))
+    for model_id in PYTHON_FMUS:
+        assert layouts[model_id][-1] == ERROR_FLAG
+        layouts[model_id].pop()
     assert layouts["flapcosim_mujoco_body"] == layouts["flapcosim_gimbal_rig"] == layouts["flapcosim_c_rigid_body"]
 
 
@@ -233,7 +236,7 @@ def test_step_size_other_than_dt_is_refused(open_fmu, model_id):
     d = open_fmu(model_id, body_params(0.01))
     with pytest.raises(FMICallException) as err:
         d.step(WRENCH, 0.02)
-    assert err.value.status == REFUSED[model_id]
+    assert err.value.status == FMI2_ERROR
     assert "communication step size 0.02" in d.text() and "dt = 0.01" in d.text()
     d.t = 0.0
     d.step(WRENCH, 0.01)  # the instance is still usable with the right step
@@ -247,7 +250,7 @@ def test_non_finite_wrench_is_refused(open_fmu, model_id):
     bad[4] = np.nan
     with pytest.raises(FMICallException) as err:
         d.step(bad, 0.01)
-    assert err.value.status == REFUSED[model_id]
+    assert err.value.status == FMI2_ERROR
     assert "non-finite wrench" in d.text()
     np.testing.assert_array_equal(d.state(), before)
 
@@ -262,19 +265,17 @@ def test_non_finite_wrench_is_refused(open_fmu, model_id):
 )
 def test_bad_inertia_is_an_error_with_message(open_fmu, model_id, inertia, words):
     d = open_fmu(model_id, body_params(0.01, 1, np.zeros(12), inertia=inertia), init=False)
-    if model_id == "flapcosim_c_rigid_body":
-        with pytest.raises(FMICallException) as err:
-            d.slave.exitInitializationMode()
-        assert err.value.status == FMI2_ERROR
-    else:
-        # pythonfmu ignores exit_initialization_mode's result: the error is logged, the
-        # outputs turn NaN and every doStep is refused.
+    with pytest.raises(FMICallException) as err:
         d.slave.exitInitializationMode()
+    assert err.value.status == FMI2_ERROR
+    assert any(status == FMI2_ERROR and words in msg for status, msg in d.messages), d.messages
+    if model_id in PYTHON_FMUS:
+        # the instance stays alive: outputs NaN, flag set, every doStep refused
         assert np.all(np.isnan(d.state()))
+        assert d.slave.getInteger([d.vr["fmu.error"]]) == [1]
         with pytest.raises(FMICallException) as err:
             d.step(np.zeros(6), 0.01)
-        assert err.value.status == FMI2_DISCARD
-    assert any(status == FMI2_ERROR and words in msg for status, msg in d.messages), d.messages
+        assert err.value.status == FMI2_ERROR
 
 
 def test_c_fmu_rejects_a_vehicle_file(open_fmu):
@@ -284,11 +285,49 @@ def test_c_fmu_rejects_a_vehicle_file(open_fmu):
     assert "cannot read vehicle files" in d.text()
 
 
-def test_mujoco_fmu_vehicle_file_error_names_the_file(open_fmu):
-    d = open_fmu("flapcosim_mujoco_body", {**body_params(0.01), "vehicle_file": "/nonexistent/glider.toml"})
-    assert "vehicle_file '/nonexistent/glider.toml'" in d.text()
-    with pytest.raises(FMICallException):
+@pytest.mark.parametrize("model_id", PYTHON_FMUS)
+def test_missing_vehicle_file_fails_exit_initialization(open_fmu, model_id):
+    d = open_fmu(model_id, {**body_params(0.01), "vehicle_file": "/nonexistent/glider.toml"}, init=False)
+    with pytest.raises(FMICallException) as err:
+        d.slave.exitInitializationMode()
+    assert err.value.status == FMI2_ERROR
+    assert any(status == FMI2_ERROR and "vehicle_file '/nonexistent/glider.toml'" in msg for status, msg in d.messages), d.messages
+    with pytest.raises(FMICallException) as err:
         d.step(np.zeros(6), 0.01)
+    assert err.value.status == FMI2_ERROR
+
+
+@pytest.mark.parametrize("model_id", PYTHON_FMUS)
+def test_error_flag_follows_the_last_call(open_fmu, model_id):
+    d = open_fmu(model_id, body_params(0.01))
+    flag = [d.vr["fmu.error"]]
+    assert d.slave.getInteger(flag) == [0]
+    with pytest.raises(FMICallException):
+        d.step(WRENCH, 0.02)
+    assert d.slave.getInteger(flag) == [1]
+    d.t = 0.0
+    d.step(WRENCH, 0.01)
+    assert d.slave.getInteger(flag) == [0]
+
+
+@pytest.mark.parametrize("model_id", MODEL_IDS)
+def test_failed_step_then_restore_is_bit_identical(open_fmu, model_id):
+    dt = 0.01
+    clean = open_fmu(model_id, body_params(dt))
+    expected = [clean.step(WRENCH * (1 + 0.1 * n), dt) for n in range(4)]
+    d = open_fmu(model_id, body_params(dt))
+    got = [d.step(WRENCH, dt)]
+    saved = d.slave.getFMUstate()
+    bad = WRENCH * 1.1
+    bad[0] = np.inf
+    with pytest.raises(FMICallException) as err:
+        d.step(bad, dt)  # the error reaches the master as fmi2Error ...
+    assert err.value.status == FMI2_ERROR
+    d.slave.setFMUstate(saved)  # ... which FMI 2.0 lets it recover from by restoring a state
+    d.slave.freeFMUstate(saved)
+    d.t = dt
+    got += [d.step(WRENCH * (1 + 0.1 * n), dt) for n in range(1, 4)]
+    np.testing.assert_array_equal(np.array(got), np.array(expected))
 
 
 def test_mujoco_fmu_reads_mass_properties_from_a_vehicle_file(open_fmu):

@@ -93,6 +93,9 @@ def build_aero_fmu(outdir: str | Path = "build", vehicle: str | Path | None = No
             # otherwise pick up that module instead of its own resources' copy.
             sys.path[:] = saved_path
             sys.modules.pop(script.stem, None)
+    from flapcosim.slaves.status_shim import install_status_shim
+
+    install_status_shim(Path(fmu), slave_module.VR_ERROR_FLAG)  # errors as fmi2Error, not Discard / OK
     return Path(fmu)
 
 

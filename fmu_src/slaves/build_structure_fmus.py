@@ -3,7 +3,8 @@
     python -m flapcosim.slaves.build_structure_fmus [outdir]      (default: build/)
 
 produces outdir/flapcosim_mujoco_body.fmu, flapcosim_gimbal_rig.fmu (pythonfmu; they
-import flapcosim at run time, which the importing interpreter must have installed) and
+import flapcosim at run time, which the importing interpreter must have installed; their
+linux64 library is flapcosim's status shim, see flapcosim.slaves.status_shim) and
 flapcosim_c_rigid_body.fmu (C, compiled here with gcc against fmpy's FMI 2.0 headers).
 """
 from __future__ import annotations
@@ -43,6 +44,9 @@ def fmi2_header_dir() -> Path:
 def build_python_fmu(model_identifier: str, outdir: Path) -> Path:
     from pythonfmu.builder import FmuBuilder
 
+    from flapcosim.slaves.status_shim import install_status_shim
+    from flapcosim.structure.fmu_slave import VR_ERROR_FLAG
+
     outdir.mkdir(parents=True, exist_ok=True)
     dest = outdir / f"{model_identifier}.fmu"
     # Build in a scratch copy so pythonfmu's sys.path juggling never sees the package folder.
@@ -50,6 +54,12 @@ def build_python_fmu(model_identifier: str, outdir: Path) -> Path:
         script = Path(tmp) / PYTHON_SLAVES[model_identifier].name
         shutil.copy2(PYTHON_SLAVES[model_identifier], script)
         FmuBuilder.build_FMU(script, dest=dest, **_PYTHONFMU_OPTIONS)
+    # Errors as fmi2Error instead of pythonfmu's fmi2Discard / ignored init failure.
+    try:
+        install_status_shim(dest, VR_ERROR_FLAG)
+    except BaseException:
+        dest.unlink(missing_ok=True)  # no FMU rather than one that reports errors as Discard
+        raise
     return dest
 
 

@@ -15,8 +15,10 @@ Semantics (spec/equations.md, "How this maps onto FMI"):
   induced wake transport.
 
 Errors never raise out of the slave (pythonfmu turns any exception into fmi2Fatal):
-they are logged with status fmi2Error and `do_step` returns False, which pythonfmu
-0.7 reports as fmi2Discard, leaving the FMU state unchanged.
+they are logged with status fmi2Error, `fmu.error` is set and `do_step` returns False,
+leaving the FMU state unchanged. pythonfmu 0.7 reports that as fmi2Discard (and a
+failed exitInitializationMode as fmi2OK); the build's status shim
+(flapcosim.slaves.status_shim) turns both into fmi2Error on linux64.
 """
 from __future__ import annotations
 
@@ -47,6 +49,7 @@ VR_DT = 28
 N_REAL = 29
 VR_WAKE_RINGS = 29  # Integer
 VR_VEHICLE_FILE = 30  # String
+VR_ERROR_FLAG = 31  # Integer `fmu.error`, read by the status shim
 # Outputs that a failed initialization leaves undefined (NaN).
 _INIT_OUTPUTS = slice(12, 28)
 
@@ -122,6 +125,7 @@ class FlapcosimAero(Fmi2Slave):
         self._vehicle: Any = None
         self._snapshot: Any = None
         self._init_error: str | None = None
+        self._failed = 0  # fmu.error
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=100 * self._real[VR_DT],
                                                     step_size=self._real[VR_DT])
         self._register_ports()
@@ -168,6 +172,11 @@ class FlapcosimAero(Fmi2Slave):
                          getter=lambda: self.vehicle_file, setter=self._set_vehicle_file)
         self.register_variable(vehicle)
         assert vehicle.value_reference == VR_VEHICLE_FILE
+        flag = Integer("fmu.error", description="1 when the last exitInitializationMode or doStep failed, else 0",
+                       causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
+                       initial=Fmi2Initial.exact, start=0, getter=lambda: self._failed)
+        self.register_variable(flag)
+        assert flag.value_reference == VR_ERROR_FLAG
 
     def _set_one_real(self, vr: int, value: float) -> None:
         if vr == VR_DT and self._model is not None:
@@ -230,16 +239,19 @@ class FlapcosimAero(Fmi2Slave):
 
     def exit_initialization_mode(self) -> None:
         # pythonfmu 0.7 ignores this method's return value and turns exceptions
-        # into fmi2Fatal; a failure is therefore logged (fmi2Error) and remembered,
-        # the loads become NaN, and every doStep reports it (fmi2Discard).
+        # into fmi2Fatal; a failure is therefore logged (fmi2Error) and remembered in
+        # fmu.error (the status shim returns fmi2Error from it), the loads become NaN,
+        # and every doStep reports it.
         try:
             self._initialize()
             self._init_error = None
+            self._failed = 0
         except Exception as exc:  # noqa: BLE001 - anything else would be fmi2Fatal
             self._init_error = f"initialization failed: {_describe(exc)}"
             self._model = self._snapshot = None
             self._real[_INIT_OUTPUTS] = math.nan
             self._circulation_of = None
+            self._failed = 1
             self.log(self._init_error, Fmi2Status.error)
 
     def _initialize(self) -> None:
@@ -290,10 +302,12 @@ class FlapcosimAero(Fmi2Slave):
         except Exception as exc:  # noqa: BLE001 - an exception would be fmi2Fatal
             return self._fail(f"doStep at t = {current_time!r} failed: {_describe(exc)}")
         self._publish(snapshot, load)
+        self._failed = 0
         return True
 
     def _fail(self, message: str) -> bool:
         """Log an error; returning False from do_step leaves the state unchanged."""
+        self._failed = 1
         self.log(message, Fmi2Status.error)
         return False
 

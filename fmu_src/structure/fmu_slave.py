@@ -8,11 +8,16 @@ Value references (pythonfmu numbers them in registration order; the C FMU mirror
     27     dt; 28 substeps (Integer)
     29-40  initial.p/theta/v/omega[1..3]                initial 12-vector
     41     vehicle_file (String; empty = use the numbers above)
+    42     fmu.error (Integer output): 1 when the last exitInitializationMode or doStep
+           failed, else 0 (pythonfmu FMUs only; the C FMU reports errors directly)
 
 pythonfmu 0.7 turns a Python exception into fmi2Fatal and a `False` from do_step into
 fmi2Discard; exitInitializationMode's return value is ignored. So nothing may raise:
-errors are logged with status error, and do_step returns False (fmi2Discard) while the
-component is unusable. Invalid parameters make the outputs NaN as well.
+errors are logged with status error, do_step returns False, and `fmu.error` is set.
+The build puts flapcosim's status shim (flapcosim.slaves.status_shim) in front of the
+linux64 library: it turns that Discard into fmi2Error and reads `fmu.error` after
+exitInitializationMode to return fmi2Error there. Invalid parameters make the outputs
+NaN as well.
 """
 from __future__ import annotations
 
@@ -33,6 +38,8 @@ INITIAL_PORT_NAMES = tuple(n.replace("state.", "initial.") for n in STATE_PORT_N
 # Relative mismatch tolerated between the communication step and dt: the master
 # passes dt itself, so anything beyond round-off is a configuration error.
 _STEP_RTOL = 1e-9
+# Value reference of `fmu.error`, written into the FMU for the status shim.
+VR_ERROR_FLAG = 42
 
 
 class StructureSlave(Fmi2Slave):
@@ -51,6 +58,7 @@ class StructureSlave(Fmi2Slave):
         self.vehicle_file = ""
         self._component: MujocoComponent | None = None
         self._error: str | None = None
+        self._failed = 0  # fmu.error
         self._diag[:] = (self.mass, float(np.sum(self._inertia[:3]) / 3.0))
         self._register_ports()
 
@@ -78,12 +86,18 @@ class StructureSlave(Fmi2Slave):
         self.register_variable(
             String("vehicle_file", getter=lambda: self.vehicle_file, setter=lambda v: setattr(self, "vehicle_file", v), **par)
         )
+        flag = Integer("fmu.error", description="1 when the last exitInitializationMode or doStep failed, else 0",
+                       getter=lambda: self._failed, causality=Fmi2Causality.output,
+                       variability=Fmi2Variability.discrete, initial=Fmi2Initial.exact, start=0)
+        self.register_variable(flag)
+        assert flag.value_reference == VR_ERROR_FLAG, flag.value_reference
 
     def _make_component(self, mass: float, inertia: np.ndarray, dt: float, substeps: int, x0: np.ndarray) -> MujocoComponent:
         raise NotImplementedError
 
     # --- lifecycle -----------------------------------------------------------------------------
     def _fail(self, message: str) -> bool:
+        self._failed = 1
         self.log(message, Fmi2Status.error)
         return False
 
@@ -94,6 +108,7 @@ class StructureSlave(Fmi2Slave):
             self._out[:] = self._component.state()
             self._diag[:] = (self._component.mass, mean_principal_inertia(self._component.inertia_body))
             self._error = None
+            self._failed = 0
         except Exception as exc:  # noqa: BLE001 - every failure must become a logged error, not fmi2Fatal
             self._component = None
             self._error = f"{self.instance_name}: invalid parameters: {exc}"
@@ -128,6 +143,7 @@ class StructureSlave(Fmi2Slave):
             if not np.all(np.isfinite(self._load)):
                 return self._fail(f"{self.instance_name}: non-finite wrench (F, M) = {self._load.tolist()!r} at t = {current_time!r}")
             self._out[:] = self._component.step(self._load)
+            self._failed = 0
             return True
         except Exception as exc:  # noqa: BLE001 - see the module docstring
             return self._fail(f"{self.instance_name}: doStep failed: {exc!r}\n{traceback.format_exc()}")
