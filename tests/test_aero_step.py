@@ -33,8 +33,11 @@ def run(model: solver.AeroModel, x0: np.ndarray, steps: int, moving: bool = True
 
 
 def test_symmetric_flapping_gives_no_lateral_loads() -> None:
-    model = solver.build_aero_model(rectangular_wing(6.0, 3, 6, wake="free", wing_extra=FLAPPING), dt=0.02)
-    _, loads = run(model, level_state(5.0, 4.0), 40)
+    """The general path (both halves computed): lateral loads zero to round-off."""
+    vehicle = rectangular_wing(6.0, 3, 6, wake="free", wing_extra=FLAPPING)
+    model = solver.build_aero_model(vehicle, dt=0.02, exploit_symmetry=False)
+    snaps, loads = run(model, level_state(5.0, 4.0), 40)
+    assert not any(s.symmetric for s in snaps)
     span = model.vehicle.reference.b_ref
     # Zero to round-off: mirrored halves sum their Biot-Savart terms in different
     # orders, and a free wake amplifies those 1e-16 differences (to ~1e-11 here).
@@ -45,6 +48,34 @@ def test_symmetric_flapping_gives_no_lateral_loads() -> None:
         assert abs(load.moment_body[2]) < 1e-9 * scale * span  # yawing moment
     lifts = [-l.force_body[2] for l in loads[1:]]
     assert max(lifts) - min(lifts) > 0.5 * np.mean(np.abs(lifts))  # the flapping really loads it
+
+
+def test_symmetry_mode_is_exact_and_matches_the_general_path() -> None:
+    """A mirror-symmetric flow computed on the right halves (and mirrored) equals the
+    full computation to round-off, with exactly zero lateral loads; any asymmetry in
+    the state takes the general path."""
+    vehicle = rectangular_wing(6.0, 3, 6, wake="free", wing_extra=FLAPPING, extra={"ground": {"plane_z": 3.0}})
+    fast = solver.build_aero_model(vehicle, dt=0.02)
+    full = solver.build_aero_model(vehicle, dt=0.02, exploit_symmetry=False)
+    snaps_fast, loads_fast = run(fast, level_state(5.0, 4.0), 30)
+    _, loads_full = run(full, level_state(5.0, 4.0), 30)
+    assert all(s.symmetric for s in snaps_fast)
+    for a, b in zip(loads_fast, loads_full):
+        scale = np.abs(b.vector()).max()
+        assert np.allclose(a.vector(), b.vector(), rtol=0.0, atol=1e-9 * scale)
+        assert a.force_body[1] == 0.0 and a.moment_body[0] == 0.0 and a.moment_body[2] == 0.0
+    last = snaps_fast[-1]
+    for right, left in ((0, 1),):
+        assert np.array_equal(last.wake_points[left], (last.wake_points[right] * [1, -1, 1])[:, ::-1])
+    sideslip = level_state(5.0, 4.0)
+    sideslip[7] = 1e-9
+    snaps, _ = run(fast, sideslip, 3)
+    assert not any(s.symmetric for s in snaps)
+    rolled = level_state(5.0, 4.0)
+    rolled[3] = 1e-9  # a rolled attitude breaks the ground image's symmetry
+    assert not solver.initial_snapshot(fast, rolled)[0].symmetric
+    tail = rectangular_wing(6.0, 2, 2, wing_extra={"mirror": False})
+    assert not solver.build_aero_model(tail, 0.02).exploit_symmetry
 
 
 def test_moving_wing_and_moving_air_give_the_same_loads() -> None:

@@ -39,10 +39,17 @@ class AeroModel:
     surfaces: tuple[Surface, ...]
     offsets: tuple[int, ...]  # start of each surface's rings in the flat strength vector
     panel_count: int
+    # Every wing mirrored (surfaces alternate right, left) and symmetry use enabled:
+    # a mirror-symmetric flow is then computed on the right halves only (see `_MIRROR`).
+    exploit_symmetry: bool = True
 
     @property
     def c_ref(self) -> float:
         return self.vehicle.reference.c_ref
+
+    @property
+    def right_surfaces(self) -> tuple[int, ...]:
+        return tuple(k for k, s in enumerate(self.surfaces) if not s.mirrored)
 
 
 @dataclass(frozen=True)
@@ -86,6 +93,7 @@ class AeroSnapshot:
     gamma_prev: np.ndarray  # (N,)
     wake_points: tuple[np.ndarray, ...]  # per surface (R + 1, ns + 1, 3), row 0 at the TE
     wake_strengths: tuple[np.ndarray, ...]  # per surface (R, ns), row 0 newest
+    symmetric: bool = False  # exactly mirror-symmetric: left halves are the right halves' images
     _cache: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -118,7 +126,9 @@ class AeroSnapshot:
             object.__setattr__(self, key, value)
 
 
-def build_aero_model(vehicle: VehicleModel, dt: float) -> AeroModel:
+def build_aero_model(vehicle: VehicleModel, dt: float, exploit_symmetry: bool = True) -> AeroModel:
+    """The immutable model. `exploit_symmetry`: compute exactly mirror-symmetric flows
+    (all wings mirrored, symmetric state) on the right halves and mirror the rest."""
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
         raise ValueError(f"time step dt must be a positive finite number, got {dt!r}")
     surfaces = build_surfaces(vehicle.wings, vehicle.mass_properties.cg)
@@ -128,7 +138,15 @@ def build_aero_model(vehicle: VehicleModel, dt: float) -> AeroModel:
         offsets.append(count)
         nc, ns = s.shape
         count += nc * ns
-    return AeroModel(vehicle=vehicle, dt=float(dt), surfaces=surfaces, offsets=tuple(offsets), panel_count=count)
+    all_mirrored = all(w.mirror for w in vehicle.wings)
+    return AeroModel(
+        vehicle=vehicle,
+        dt=float(dt),
+        surfaces=surfaces,
+        offsets=tuple(offsets),
+        panel_count=count,
+        exploit_symmetry=bool(exploit_symmetry and all_mirrored),
+    )
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -204,10 +222,40 @@ def _with_image(segments: Segments, affine: tuple[np.ndarray, np.ndarray] | None
     return segments if affine is None else Segments.concat([segments, segments.image(affine)])
 
 
+_MIRROR = np.array([1.0, -1.0, 1.0])
+
+
+def _mirror_points(a: np.ndarray) -> np.ndarray:
+    """The left-half image of a right-half (rows, ns + 1, 3) vertex grid or vector field."""
+    return np.ascontiguousarray((a * _MIRROR)[:, ::-1])
+
+
+def _frame_symmetric(model: AeroModel, frame: _Frame) -> bool:
+    """Exactly mirror-symmetric flight: no side wind, no roll or yaw rate, and (with a
+    ground plane, whose image then stays symmetric) no roll angle. Exact comparisons:
+    any asymmetry, however small, takes the general path."""
+    if not model.exploit_symmetry:
+        return False
+    symmetric = frame.freestream_body[1] == 0.0 and frame.omega_body[0] == 0.0 and frame.omega_body[2] == 0.0
+    if model.vehicle.ground is not None:
+        symmetric = symmetric and frame.state[3] == 0.0
+    return bool(symmetric)
+
+
+def _split_points(flat: np.ndarray, like: tuple[np.ndarray, ...]) -> list[np.ndarray]:
+    out, start = [], 0
+    for p in like:
+        size = p.shape[0] * p.shape[1]
+        out.append(flat[start : start + size].reshape(p.shape))
+        start += size
+    return out
+
+
 def induced_transport(model: AeroModel, snap: AeroSnapshot) -> tuple[np.ndarray, ...]:
     """P's induced part from snapshot-n data: velocity (body axes) at every wake vertex.
 
-    Computed once per snapshot and cached; zero for a prescribed wake.
+    Computed once per snapshot and cached; zero for a prescribed wake. For a symmetric
+    snapshot it is evaluated at the right halves' vertices and mirrored.
     """
     cached = snap._cache.get("transport")
     if cached is not None:
@@ -226,15 +274,14 @@ def induced_transport(model: AeroModel, snap: AeroSnapshot) -> tuple[np.ndarray,
             frame_n = _frame(model, snap.state, f"snapshot n = {snap.n}")
             affine = _image(model, frame_n)
         sources = _with_image(sources, affine)
-        flat = np.concatenate([p.reshape(-1, 3) for p in snap.wake_points])
-        velocity = sources.velocity_at(flat)
-        result = []
-        start = 0
-        for p in snap.wake_points:
-            size = p.shape[0] * p.shape[1]
-            result.append(_readonly(velocity[start : start + size].reshape(p.shape)))
-            start += size
-        result = tuple(result)
+        targets = model.right_surfaces if snap.symmetric else tuple(range(len(model.surfaces)))
+        target_points = tuple(snap.wake_points[k] for k in targets)
+        flat = np.concatenate([p.reshape(-1, 3) for p in target_points])
+        velocity = dict(zip(targets, _split_points(sources.velocity_at(flat), target_points)))
+        if snap.symmetric:
+            for k in targets:
+                velocity[k + 1] = _mirror_points(velocity[k])
+        result = tuple(_readonly(velocity[k]) for k in range(len(model.surfaces)))
     snap._cache["transport"] = result
     return result
 
@@ -245,11 +292,17 @@ def _solve_circulation(
     bound: tuple[BoundGeometry, ...],
     wake: Segments,
     affine: tuple[np.ndarray, np.ndarray] | None,
+    symmetric: bool,
 ) -> np.ndarray:
-    """C: AIC(B) Gamma = -(kinematic normal wash + wake normal wash)."""
-    colloc = np.concatenate([b.collocation.reshape(-1, 3) for b in bound])
-    colloc_vel = np.concatenate([b.collocation_velocity.reshape(-1, 3) for b in bound])
-    normals = np.concatenate([b.normals.reshape(-1, 3) for b in bound])
+    """C: AIC(B) Gamma = -(kinematic normal wash + wake normal wash).
+
+    Symmetric: the right halves' collocation rows only, each left ring folded onto its
+    right image (same strength), and the left strengths copied back mirrored.
+    """
+    rows = model.right_surfaces if symmetric else tuple(range(len(model.surfaces)))
+    colloc = np.concatenate([bound[k].collocation.reshape(-1, 3) for k in rows])
+    colloc_vel = np.concatenate([bound[k].collocation_velocity.reshape(-1, 3) for k in rows])
+    normals = np.concatenate([bound[k].normals.reshape(-1, 3) for k in rows])
     corners = np.concatenate([ring_corners(b.rings) for b in bound])
     core2 = np.concatenate([np.full(s.shape[0] * s.shape[1], s.core_radius**2) for s in model.surfaces])
     aic = ring_influence(colloc, normals, corners, core2)
@@ -260,10 +313,29 @@ def _solve_circulation(
     relative = frame.freestream_body - np.cross(frame.omega_body, colloc) - colloc_vel
     relative = relative + _with_image(wake, affine).velocity_at(colloc)
     rhs = -np.einsum("ij,ij->i", relative, normals)
+    if symmetric:
+        blocks = []
+        for k in rows:
+            nc, ns = model.surfaces[k].shape
+            right = aic[:, model.offsets[k] : model.offsets[k] + nc * ns]
+            left = aic[:, model.offsets[k + 1] : model.offsets[k + 1] + nc * ns]
+            blocks.append(right + left.reshape(-1, nc, ns)[:, :, ::-1].reshape(-1, nc * ns))
+        aic = np.concatenate(blocks, axis=1)
     try:
-        return np.linalg.solve(aic, rhs)
+        solution = np.linalg.solve(aic, rhs)
     except np.linalg.LinAlgError as exc:
         raise ValueError(f"the vortex-lattice system is singular (degenerate geometry?): {exc}") from None
+    if not symmetric:
+        return solution
+    gamma = np.empty(model.panel_count)
+    start = 0
+    for k in rows:
+        nc, ns = model.surfaces[k].shape
+        half = solution[start : start + nc * ns]
+        start += nc * ns
+        gamma[model.offsets[k] : model.offsets[k] + nc * ns] = half
+        gamma[model.offsets[k + 1] : model.offsets[k + 1] + nc * ns] = half.reshape(nc, ns)[:, ::-1].ravel()
+    return gamma
 
 
 def _wind_axes(velocity_air_body: np.ndarray) -> tuple[np.ndarray, float, float, float]:
@@ -316,12 +388,19 @@ def _loads(
     gamma_prev: np.ndarray,
     wake: Segments,
     affine: tuple[np.ndarray, np.ndarray] | None,
+    symmetric: bool,
 ) -> AeroLoad:
-    """L: Kutta-Joukowski on every bound leg + unsteady Bernoulli + external loads."""
+    """L: Kutta-Joukowski on every bound leg + unsteady Bernoulli + external loads.
+
+    Symmetric: the right halves' loads, plus their mirror images (force (x, -y, z),
+    moment (-x, y, -z)), so side force, roll and yaw moments are exactly zero.
+    """
     rho = model.vehicle.density
+    rows = model.right_surfaces if symmetric else tuple(range(len(model.surfaces)))
     sources = _with_image(Segments.concat([_bound_segments(model, bound, gamma), wake]), affine)
     mids, dls, strengths, mid_vel = [], [], [], []
-    for k, (surface, b) in enumerate(zip(model.surfaces, bound)):
+    for k in rows:
+        surface, b = model.surfaces[k], bound[k]
         nc, ns = surface.shape
         g = gamma[model.offsets[k] : model.offsets[k] + nc * ns].reshape(nc, ns)
         # the TE back legs (vertex row nc) are the free shed vortex: no force on them
@@ -346,13 +425,20 @@ def _loads(
     kin_vel = np.concatenate(mid_vel)
     local = frame.freestream_body - np.cross(frame.omega_body, mid) - kin_vel + sources.velocity_at(mid)
     f_kj = rho * strength[:, None] * np.cross(local, dl)
-    normals = np.concatenate([b.normals.reshape(-1, 3) for b in bound])
-    areas = np.concatenate([b.areas.ravel() for b in bound])
-    centres = np.concatenate([b.panel_centres.reshape(-1, 3) for b in bound])
+    normals = np.concatenate([bound[k].normals.reshape(-1, 3) for k in rows])
+    areas = np.concatenate([bound[k].areas.ravel() for k in rows])
+    centres = np.concatenate([bound[k].panel_centres.reshape(-1, 3) for k in rows])
+    ring_index = np.concatenate(
+        [np.arange(model.offsets[k], model.offsets[k] + bound[k].areas.size) for k in rows]
+    )
+    rate = (gamma[ring_index] - gamma_prev[ring_index]) / model.dt
     # rings are right-handed about `normals`, so growing circulation pushes along -normals
-    f_unsteady = -(rho * (gamma - gamma_prev) / model.dt * areas)[:, None] * normals
+    f_unsteady = -(rho * rate * areas)[:, None] * normals
     force_body = f_kj.sum(axis=0) + f_unsteady.sum(axis=0)
     moment_body = np.cross(mid, f_kj).sum(axis=0) + np.cross(centres, f_unsteady).sum(axis=0)
+    if symmetric:
+        force_body = force_body + force_body * _MIRROR
+        moment_body = moment_body - moment_body * _MIRROR
 
     body_from_wind, speed, alpha, beta = _wind_axes(-frame.freestream_body)
     ext_force, ext_moment = _external(model, t, frame, body_from_wind, speed, alpha, beta)
@@ -389,10 +475,11 @@ def initial_snapshot(model: AeroModel, x0: np.ndarray, t0: float = 0.0) -> tuple
     frame = _frame(model, x0, f"initial state at t = {t0}")
     bound = _bound(model, frame, t0)
     affine = _image(model, frame)
+    symmetric = _frame_symmetric(model, frame)
     empty = Segments.concat([])
-    gamma = _solve_circulation(model, frame, bound, empty, affine)
+    gamma = _solve_circulation(model, frame, bound, empty, affine, symmetric)
     zeros = np.zeros_like(gamma)
-    load = _loads(model, t0, frame, bound, gamma, zeros, empty, affine)
+    load = _loads(model, t0, frame, bound, gamma, zeros, empty, affine, symmetric)
     # W_0 holds no rings; its single vertex row is the attachment line at B_0's TE
     wake_points = tuple(_readonly(b.rings[-1][None].copy()) for b in bound)
     wake_strengths = tuple(_readonly(np.zeros((0, s.shape[1]))) for s in model.surfaces)
@@ -405,6 +492,7 @@ def initial_snapshot(model: AeroModel, x0: np.ndarray, t0: float = 0.0) -> tuple
         gamma_prev=_readonly(zeros),
         wake_points=wake_points,
         wake_strengths=wake_strengths,
+        symmetric=symmetric,
     )
     return snap, load
 
@@ -415,13 +503,18 @@ def step(model: AeroModel, snap: AeroSnapshot, x_end: np.ndarray) -> tuple[AeroS
     n_end = snap.n + 1
     frame = _frame(model, x_end, f"step {n_end} (t = {t_end:.6g} s)")
     transport = induced_transport(model, snap)
+    symmetric = snap.symmetric and _frame_symmetric(model, frame)
     bound = _bound(model, frame, t_end)
     wake_points = []
     wake_strengths = []
     for k, (pts, u_ind, b) in enumerate(zip(snap.wake_points, transport, bound)):
-        # frame part at the trial end state: Earth-fixed fluid seen from body axes
-        frame_velocity = frame.freestream_body - np.cross(frame.omega_body, pts)
-        moved = pts + model.dt * (u_ind + frame_velocity)
+        if symmetric and model.surfaces[k].mirrored:
+            # the exact image of the right half just computed (k - 1)
+            moved = _mirror_points(moved)
+        else:
+            # frame part at the trial end state: Earth-fixed fluid seen from body axes
+            frame_velocity = frame.freestream_body - np.cross(frame.omega_body, pts)
+            moved = pts + model.dt * (u_ind + frame_velocity)
         wake_points.append(_readonly(np.concatenate([b.rings[-1][None], moved], axis=0)))
         shed = snap.surface_gamma(model, k)[-1]  # Kelvin: Gamma_n of the TE rings
         wake_strengths.append(_readonly(np.concatenate([shed[None], snap.wake_strengths[k]], axis=0)))
@@ -429,8 +522,8 @@ def step(model: AeroModel, snap: AeroSnapshot, x_end: np.ndarray) -> tuple[AeroS
     wake_strengths_t = tuple(wake_strengths)
     wake = _wake_segments(model, wake_points_t, wake_strengths_t)
     affine = _image(model, frame)
-    gamma = _solve_circulation(model, frame, bound, wake, affine)
-    load = _loads(model, t_end, frame, bound, gamma, snap.gamma, wake, affine)
+    gamma = _solve_circulation(model, frame, bound, wake, affine, symmetric)
+    load = _loads(model, t_end, frame, bound, gamma, snap.gamma, wake, affine, symmetric)
     new = AeroSnapshot(
         t=t_end,
         n=n_end,
@@ -440,5 +533,6 @@ def step(model: AeroModel, snap: AeroSnapshot, x_end: np.ndarray) -> tuple[AeroS
         gamma_prev=snap.gamma,
         wake_points=wake_points_t,
         wake_strengths=wake_strengths_t,
+        symmetric=symmetric,
     )
     return new, load

@@ -53,5 +53,5 @@ def steady_load(model: solver.AeroModel, x: np.ndarray, t: float = 0.0) -> tuple
         te_gamma = gamma[model.offsets[k] + (nc - 1) * ns : model.offsets[k] + nc * ns]
         wake_parts.append(grid_segments(wake_grid, te_gamma[None], np.full(2, surface.core_radius**2)))
     wake = Segments.concat(wake_parts)
-    load = solver._loads(model, t, frame, bound, gamma, gamma, wake, None)
+    load = solver._loads(model, t, frame, bound, gamma, gamma, wake, None, symmetric=False)
     return load, gamma
