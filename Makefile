@@ -1,0 +1,46 @@
+# Two commands do everything on a fresh machine (Python 3.11, pip, gcc):
+#   make run    set up, build the FMUs, run the default free-flight co-simulation
+#   make test   set up, build the FMUs, run every test (slow physics checks included)
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+BUILD := build
+FMUS := $(BUILD)/flapcosim_aero.fmu $(BUILD)/flapcosim_mujoco_body.fmu \
+        $(BUILD)/flapcosim_gimbal_rig.fmu $(BUILD)/flapcosim_c_rigid_body.fmu
+
+.PHONY: setup fmus run test test-fast bench clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $@
+
+fmus: $(FMUS)
+
+$(BUILD)/flapcosim_aero.fmu: $(STAMP) fmu_src/slaves/flapcosim_aero_fmu.py fmu_src/slaves/build_aero_fmu.py models/flapper.toml
+	$(PY) -m flapcosim.slaves.build_aero_fmu $(BUILD)
+
+$(BUILD)/flapcosim_mujoco_body.fmu $(BUILD)/flapcosim_gimbal_rig.fmu $(BUILD)/flapcosim_c_rigid_body.fmu &: $(STAMP) \
+		$(wildcard fmu_src/structure/*.py fmu_src/structure/c_rigid_body/*) fmu_src/slaves/build_structure_fmus.py
+	$(PY) -m flapcosim.slaves.build_structure_fmus $(BUILD)
+
+run: fmus
+	$(VENV)/bin/flapcosim run
+
+test: fmus
+	$(PY) -m pytest
+
+test-fast: fmus
+	$(PY) -m pytest -m "not slow"
+
+bench: fmus
+	$(PY) bench/bench_uvlm.py
+	$(PY) bench/bench_aero_fmu.py
+	$(PY) bench/bench_coupling.py
+
+clean:
+	rm -rf $(BUILD) results
