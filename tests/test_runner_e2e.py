@@ -209,13 +209,16 @@ def test_light_uvlm_glider_loose_diverges_strong_does_not(tmp_path: Path) -> Non
     light = tmp_path / "light_glider.toml"
     light.write_text(text)
     x0 = make_state(theta=(0.0, math.radians(3.0), 0.0), v=(8.0, 0.0, 0.0))
-    loose = in_process_run(light, x0, 4, mode="loose")
+    # 3 steps: by the 4th the accelerations are so large that MuJoCo resets its data.
+    loose = in_process_run(light, x0, 3, mode="loose")
     assert loose.status == "ok", loose.message
     # Heave added mass of the wing is several times the body's: the lagged load
     # overshoots by that factor every step (oracles: loose roots 1 and -m_a/m).
     heave = [abs(r.state[8]) for r in loose.records]
     assert heave[2] > 10.0 * heave[0] and heave[2] > 100.0
-    strong = in_process_run(light, x0, 10, k_max=40)
+    # m_a/m ~ 20 here: λ_init = 0.5 would amplify the first update (oracles: it does
+    # once μ + δ > 3), so the user lowers it towards 1/(1 + μ), as the spec allows.
+    strong = in_process_run(light, x0, 10, lambda_init=0.05, k_max=40)
     assert strong.status == "ok", strong.message
     assert strong.capped_steps == 0
     assert all(abs(r.state[8]) < 3.0 for r in strong.records)
