@@ -54,7 +54,7 @@ def vehicle_for(case: dict, chordwise: int, spanwise_full: int):
     )
 
 
-def run_case(case: dict, chordwise: int, spanwise_full: int) -> dict:
+def run_case(case: dict, chordwise: int, spanwise_full: int, exploit_symmetry: bool = True) -> dict:
     import numpy as np
 
     from flapcosim import conventions
@@ -62,7 +62,7 @@ def run_case(case: dict, chordwise: int, spanwise_full: int) -> dict:
 
     flight, timing = case["flight"], case["time"]
     dt, steps = float(timing["dt_s"]), int(timing["steps"])
-    model = solver.build_aero_model(vehicle_for(case, chordwise, spanwise_full), dt)
+    model = solver.build_aero_model(vehicle_for(case, chordwise, spanwise_full), dt, exploit_symmetry=exploit_symmetry)
     alpha = math.radians(float(flight["alpha_deg"]))
     speed = float(flight["V_mps"])
     x = conventions.make_state(theta=(0.0, alpha, 0.0), v=(speed, 0.0, 0.0))
@@ -80,6 +80,7 @@ def run_case(case: dict, chordwise: int, spanwise_full: int) -> dict:
         "mesh": f"{chordwise}x{spanwise_full}",
         "panels": model.panel_count,
         "steps": steps,
+        "symmetric": snap.symmetric,
         "solve_s": wall,
         "per_step_ms": 1e3 * wall / steps,
         "wake_rings_end": snap.wake_ring_count,
@@ -115,15 +116,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--mesh", nargs="*", default=["4x8", "8x16", "12x24"])
     parser.add_argument("--peer", action="store_true", help="also run pterasoftware 5.1.0 (8x16 only)")
+    parser.add_argument(
+        "--no-symmetry", action="store_true", help="compute both halves (the general path) instead of mirroring"
+    )
     args = parser.parse_args()
     case = tomllib.loads(CASE.read_text())
     jit_s = jit_warmup()
     print(f"numba JIT / cache load (tiny case, excluded below): {jit_s:.2f} s")
+    print("path:", "general (both halves computed)" if args.no_symmetry else "mirror-symmetric flow on the right halves")
     print(f"{'mesh':>6} {'panels':>6} {'steps':>5} {'solve [s]':>9} {'per step [ms]':>13} {'wake rings':>10} {'CL end':>8}")
     results = {}
     for mesh in args.mesh:
         nc, ns = (int(v) for v in mesh.split("x"))
-        r = run_case(case, nc, ns)
+        r = run_case(case, nc, ns, exploit_symmetry=not args.no_symmetry)
         results[mesh] = r
         print(
             f"{r['mesh']:>6} {r['panels']:>6} {r['steps']:>5} {r['solve_s']:>9.2f} {r['per_step_ms']:>13.2f}"

@@ -233,3 +233,14 @@ def test_from_vehicle_file():
     body = MujocoRigidBody.from_vehicle(path, 0.01, 2)
     assert body.mass == props.mass and body.substeps == 2
     np.testing.assert_array_equal(body.inertia_body, props.inertia_body)
+
+
+def test_a_diverging_step_raises_and_is_undone() -> None:
+    """MuJoCo resets a blown-up simulation silently; the body must refuse instead."""
+    body = MujocoRigidBody(1.0, np.diag([0.1, 0.2, 0.3]), 0.01, x0=make_state(v=(3.0, 0.0, 0.0)))
+    body.step(np.zeros(6))
+    before = body.state()
+    with pytest.raises(FloatingPointError, match="diverging state"):
+        body.step([1e300, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert np.array_equal(body.state(), before)
+    assert np.array_equal(body.step(np.zeros(6)), MujocoRigidBody(1.0, np.diag([0.1, 0.2, 0.3]), 0.01, x0=before).step(np.zeros(6)))

@@ -17,6 +17,13 @@ import numpy as np
 from flapcosim.conventions import GRAVITY_EARTH, LOAD_SIZE, STATE_SIZE
 from flapcosim.structure.mass_properties import validate_inertia, validate_mass
 
+# MuJoCo's warnings that mean the integration blew up (it then resets the data).
+_DIVERGENCE_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+)
+
 _SNAPSHOT_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
@@ -115,9 +122,20 @@ class MujocoComponent(ABC):
         Gravity m*g is added by MuJoCo; `wrench_earth` must not contain it.
         """
         w = check_wrench(wrench_earth)
+        before = self.save()
         self._data.xfrc_applied[self._body, :] = w
+        counts = [self._data.warning[k].number for k in _DIVERGENCE_WARNINGS]
         for _ in range(self._substeps):
             mujoco.mj_step(self._model, self._data)
+            if [self._data.warning[k].number for k in _DIVERGENCE_WARNINGS] != counts:
+                # MuJoCo silently resets a diverged simulation to its initial state;
+                # a run must stop instead of continuing from there.
+                self.restore(before)
+                raise FloatingPointError(
+                    f"MuJoCo reports a diverging state (non-finite or huge accelerations) in the step "
+                    f"from t = {float(self._data.time):.6g} s under the wrench "
+                    f"{np.array2string(w, precision=4)}; the step was undone"
+                )
         return self.state()
 
     def save(self) -> np.ndarray:
