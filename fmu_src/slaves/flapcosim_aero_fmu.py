@@ -3,7 +3,7 @@
 The module name is unique on purpose: pythonfmu imports the slave script by its
 module name into the host's interpreter, and two FMUs whose scripts share a name
 would silently run the first one's code. The FMU does not bundle `flapcosim`; the
-importing Python must have it installed (docs/aero_fmu.md).
+importing Python must have it installed (README, "The aerodynamics FMU").
 
 Semantics (spec/equations.md, "How this maps onto FMI"):
 - the 12 state inputs are the interval-END trial state x^(k)_{n+1};
@@ -37,7 +37,7 @@ from pythonfmu.enums import Fmi2Status
 from flapcosim.conventions import LOAD_PORT_NAMES, STATE_PORT_NAMES
 
 # Value references: pythonfmu numbers variables in registration order, so the
-# order below IS the VR layout (docs/aero_fmu.md). All Real variables come first
+# order below IS the VR layout (README, "Ports"). All Real variables come first
 # so that one numpy array indexed by VR holds every Real value.
 VR_STATE = slice(0, 12)
 VR_LOAD = slice(12, 18)
