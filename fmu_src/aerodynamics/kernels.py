@@ -21,6 +21,15 @@ FOUR_PI_INV = 1.0 / (4.0 * np.pi)
 _TINY = 1e-300  # keeps 0/0 (a point on a zero-core segment) at 0
 
 
+@njit(fastmath=True, error_model="numpy", inline="always")
+def _segment_factor(r1x, r1y, r1z, r2x, r2y, r2z, core_term):
+    """(|r1| + |r2|) / (|r1||r2| (|r1||r2| + r1.r2) + c): multiplies r1 x r2 (module doc)."""
+    l1 = np.sqrt(r1x * r1x + r1y * r1y + r1z * r1z)
+    l2 = np.sqrt(r2x * r2x + r2y * r2y + r2z * r2z)
+    l12 = l1 * l2
+    return (l1 + l2) / (l12 * (l12 + r1x * r2x + r1y * r2y + r1z * r2z) + core_term + _TINY)
+
+
 @njit(parallel=True, fastmath=True, error_model="numpy", cache=True)
 def induced_velocity(points, ax, ay, az, bx, by, bz, strength, core_term):
     """Velocity induced at `points` (P, 3) by vortex segments a->b (SoA, length S)."""
@@ -44,10 +53,7 @@ def induced_velocity(points, ax, ay, az, bx, by, bz, strength, core_term):
             cx = r1y * r2z - r1z * r2y
             cy = r1z * r2x - r1x * r2z
             cz = r1x * r2y - r1y * r2x
-            l1 = np.sqrt(r1x * r1x + r1y * r1y + r1z * r1z)
-            l2 = np.sqrt(r2x * r2x + r2y * r2y + r2z * r2z)
-            l12 = l1 * l2
-            k = strength[s] * (l1 + l2) / (l12 * (l12 + r1x * r2x + r1y * r2y + r1z * r2z) + core_term[s] + _TINY)
+            k = strength[s] * _segment_factor(r1x, r1y, r1z, r2x, r2y, r2z, core_term[s])
             u += k * cx
             v += k * cy
             w += k * cz
@@ -83,10 +89,7 @@ def ring_normal_influence(points, normals, ax, ay, az, bx, by, bz, core_term):
                 cx = r1y * r2z - r1z * r2y
                 cy = r1z * r2x - r1x * r2z
                 cz = r1x * r2y - r1y * r2x
-                l1 = np.sqrt(r1x * r1x + r1y * r1y + r1z * r1z)
-                l2 = np.sqrt(r2x * r2x + r2y * r2y + r2z * r2z)
-                l12 = l1 * l2
-                k = (l1 + l2) / (l12 * (l12 + r1x * r2x + r1y * r2y + r1z * r2z) + core_term[s] + _TINY)
+                k = _segment_factor(r1x, r1y, r1z, r2x, r2y, r2z, core_term[s])
                 acc += k * (cx * nx + cy * ny + cz * nz)
             out[p, r] = acc * FOUR_PI_INV
     return out
