@@ -1,0 +1,63 @@
+"""The numba Biot-Savart kernels against the textbook formula, and their disk cache."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+
+from flapcosim.aerodynamics.lattice import Segments, ring_influence
+
+
+def textbook_velocity(point: np.ndarray, a: np.ndarray, b: np.ndarray, gamma: float) -> np.ndarray:
+    """Katz & Plotkin eq. 10.115: u = G/(4 pi) (r1 x r2)/|r1 x r2|^2 r0.(r1/|r1| - r2/|r2|)."""
+    r1, r2, r0 = point - a, point - b, b - a
+    c = np.cross(r1, r2)
+    return gamma / (4 * np.pi) * c / (c @ c) * (r0 @ (r1 / np.linalg.norm(r1) - r2 / np.linalg.norm(r2)))
+
+
+def test_segment_velocity_matches_the_textbook_formula() -> None:
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    strength = rng.normal(size=50)
+    points = 3.0 * rng.normal(size=(40, 3))
+    segments = Segments(a, b, strength, np.zeros(50))
+    expected = np.array([sum(textbook_velocity(p, a[s], b[s], strength[s]) for s in range(50)) for p in points])
+    assert np.allclose(segments.velocity_at(points), expected, rtol=1e-11, atol=1e-13)
+
+
+def test_core_keeps_points_on_and_near_a_segment_finite() -> None:
+    a, b = np.array([[0.0, -1.0, 0.0]]), np.array([[0.0, 1.0, 0.0]])
+    cored = Segments(a, b, np.ones(1), np.full(1, 0.01**2))
+    bare = Segments(a, b, np.ones(1), np.zeros(1))
+    on_points = np.array([[0.0, 0.3, 0.0], [0.0, -1.0, 0.0], [0.0, 2.0, 0.0]])  # on it, its end, its line
+    assert np.all(cored.velocity_at(on_points) == 0.0) and np.all(bare.velocity_at(on_points) == 0.0)
+    # abeam at distance h: 2-D vortex speed G/(2 pi h) far outside the core, ~0 inside
+    far = np.array([[0.2, 0.0, 0.0]])
+    exact = textbook_velocity(far[0], a[0], b[0], 1.0)
+    assert np.allclose(cored.velocity_at(far)[0], exact, rtol=3e-3)
+    near = cored.velocity_at(np.array([[1e-4, 0.0, 0.0]]))[0]
+    assert np.linalg.norm(near) < 0.02 * np.linalg.norm(textbook_velocity(np.array([1e-4, 0, 0]), a[0], b[0], 1.0))
+
+
+def test_ring_influence_is_the_sum_of_its_four_legs() -> None:
+    corners = np.array([[[1.0, -1.0, 0.0], [1.0, 1.0, 0.0], [-1.0, 1.0, 0.0], [-1.0, -1.0, 0.0]]])
+    points = np.array([[0.1, 0.2, 0.3], [3.0, -2.0, 1.0]])
+    normals = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])
+    legs = Segments(corners[0], np.roll(corners[0], -1, axis=0), np.ones(4), np.zeros(4))
+    expected = np.einsum("ij,ij->i", legs.velocity_at(points), normals)
+    assert np.allclose(ring_influence(points, normals, corners, np.zeros(1))[:, 0], expected, rtol=1e-13)
+    # right-handed about +z (FL, FR, BR, BL): a unit ring induces +z inside itself
+    assert ring_influence(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), corners, np.zeros(1))[0, 0] > 0.0
+
+
+def test_a_second_process_loads_the_compiled_kernels_from_disk() -> None:
+    script = (
+        "import numpy as np\n"
+        "from flapcosim.aerodynamics import kernels as k\n"
+        "p = np.zeros((2, 3)); s = np.ones(3)\n"
+        "k.induced_velocity(p, s, s, s, s, s, s, s, s)\n"
+        "print(sum(k.induced_velocity.stats.cache_hits.values()))\n"
+    )
+    runs = [subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True) for _ in range(2)]
+    assert int(runs[1].stdout.strip().splitlines()[-1]) >= 1
