@@ -199,3 +199,12 @@ def test_external_loads_hook_in_wind_axes(tmp_path) -> None:
     # wind-axes x is along the flight path (Earth +x here): a 2 N drag acts along Earth -x
     assert np.allclose(a.force_earth - b.force_earth, [-2.0, 0.0, 0.0], atol=1e-12)
     assert np.allclose(a.moment_body - b.moment_body, [0.0, 0.5, 0.0], atol=1e-12)
+
+
+def test_unpickled_snapshots_stay_read_only() -> None:
+    model = solver.build_aero_model(rectangular_wing(4.0, 2, 2, wake="free"), dt=0.05)
+    snaps, _ = run(model, level_state(5.0, 3.0), 3)
+    copy = pickle.loads(pickle.dumps(snaps[-1]))
+    for array in (copy.gamma, copy.state, copy.wake_points[1], copy.wake_strengths[0], copy.bound[0].rings):
+        with pytest.raises(ValueError):
+            array.flat[0] = 1.0

@@ -120,10 +120,22 @@ class AeroSnapshot:
         return state
 
     def __setstate__(self, state: dict) -> None:
+        # pickle drops the read-only flags that make reference-keeping rollback safe
         for key, value in state.items():
-            if isinstance(value, np.ndarray):
-                value.flags.writeable = False
+            _freeze(value)
             object.__setattr__(self, key, value)
+
+
+def _freeze(value: Any) -> None:
+    """Mark every numpy array in value (arrays, tuples, geometry dataclasses) read-only."""
+    if isinstance(value, np.ndarray):
+        value.flags.writeable = False
+    elif isinstance(value, tuple):
+        for item in value:
+            _freeze(item)
+    elif isinstance(value, BoundGeometry):
+        for item in value.__dict__.values():
+            _freeze(item)
 
 
 def build_aero_model(vehicle: VehicleModel, dt: float, exploit_symmetry: bool = True) -> AeroModel:

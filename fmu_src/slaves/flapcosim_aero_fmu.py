@@ -337,7 +337,7 @@ class FlapcosimAero(Fmi2Slave):
         if magic != _STATE_MAGIC:
             raise ValueError("not a serialized flapcosim aero FMU state")
         real.flags.writeable = False
-        return AeroFmuState(_refreeze(snapshot), real)
+        return AeroFmuState(snapshot, real)  # unpickling marks the snapshot read-only again
 
 
 def _describe(exc: BaseException) -> str:
@@ -348,29 +348,3 @@ def _describe(exc: BaseException) -> str:
         return text
     tail = traceback.format_exception_only(type(exc), exc)[-1].strip()
     return tail
-
-
-def _refreeze(obj: Any, _depth: int = 0) -> Any:
-    """Mark the numpy arrays of an unpickled snapshot read-only again.
-
-    Pickle drops the writeable flag; the snapshot's immutability is what makes
-    reference-keeping rollback safe, so restore it.
-    """
-    if _depth > 4:
-        return obj
-    if isinstance(obj, np.ndarray):
-        obj.flags.writeable = False
-        return obj
-    if isinstance(obj, (tuple, list)):
-        for item in obj:
-            _refreeze(item, _depth + 1)
-        return obj
-    if isinstance(obj, dict):
-        for item in obj.values():
-            _refreeze(item, _depth + 1)
-        return obj
-    fields = getattr(obj, "__dataclass_fields__", None)
-    if fields is not None:
-        for name in fields:
-            _refreeze(getattr(obj, name, None), _depth + 1)
-    return obj
