@@ -11,12 +11,25 @@ from .coupling import StepRecord
 
 
 class ProgressBar:
-    """Observer that redraws one stderr line at most every `interval_s` seconds."""
+    """Observer that redraws one stderr line at most every `interval_s` seconds.
 
-    def __init__(self, total_steps: int, stream: TextIO | None = None, interval_s: float = 0.25, width: int = 30) -> None:
+    On a stream that is not a terminal (a log file, CI) it prints a plain line at most
+    every `log_interval_s` seconds instead of redrawing one with control characters.
+    """
+
+    def __init__(
+        self,
+        total_steps: int,
+        stream: TextIO | None = None,
+        interval_s: float = 0.25,
+        width: int = 30,
+        log_interval_s: float = 10.0,
+    ) -> None:
         self.total = max(int(total_steps), 1)
         self.stream = stream if stream is not None else sys.stderr
-        self.interval_s = interval_s
+        isatty = getattr(self.stream, "isatty", None)
+        self.terminal = bool(isatty()) if callable(isatty) else False
+        self.interval_s = interval_s if self.terminal else log_interval_s
         self.width = width
         self.done = 0
         self.iterations = 0
@@ -51,6 +64,10 @@ class ProgressBar:
         )
 
     def draw(self, now: float | None = None) -> None:
+        if not self.terminal:
+            self.stream.write(self.line(now) + "\n")
+            self.stream.flush()
+            return
         self.stream.write("\r" + self.line(now) + "\x1b[K")
         self.stream.flush()
         self._drawn = True
