@@ -208,3 +208,20 @@ def test_unpickled_snapshots_stay_read_only() -> None:
     for array in (copy.gamma, copy.state, copy.wake_points[1], copy.wake_strengths[0], copy.bound[0].rings):
         with pytest.raises(ValueError):
             array.flat[0] = 1.0
+
+
+def test_wake_truncation_keeps_the_newest_rows() -> None:
+    full = solver.build_aero_model(rectangular_wing(4.0, 2, 3, wake="free"), dt=0.05)
+    cut = solver.build_aero_model(rectangular_wing(4.0, 2, 3, wake="free", extra={"wake": {"model": "free", "max_rows": 4}}), dt=0.05)
+    snaps_full, loads_full = run(full, level_state(5.0, 3.0), 8)
+    snaps_cut, loads_cut = run(cut, level_state(5.0, 3.0), 8)
+    for a, b in zip(snaps_full[:5], snaps_cut[:5]):  # identical until the first row is dropped
+        assert np.array_equal(a.wake_points[0], b.wake_points[0])
+    last = snaps_cut[-1]
+    assert last.wake_rows == 4 and last.wake_points[0].shape[0] == 5
+    # the kept rows are the newest: the oldest kept row was shed (from Gamma_4) before any
+    # row was dropped, so it matches the full run's exactly; newer ones feel the loss of
+    # the starting vortex, a few percent here
+    assert np.array_equal(last.wake_strengths[0][-1], snaps_full[-1].wake_strengths[0][3])
+    assert np.allclose(last.wake_strengths[0], snaps_full[-1].wake_strengths[0][:4], rtol=0.05)
+    assert loads_cut[-1].coefficients["CL"] != loads_full[-1].coefficients["CL"]

@@ -517,6 +517,7 @@ def step(model: AeroModel, snap: AeroSnapshot, x_end: np.ndarray) -> tuple[AeroS
     transport = induced_transport(model, snap)
     symmetric = snap.symmetric and _frame_symmetric(model, frame)
     bound = _bound(model, frame, t_end)
+    max_rows = model.vehicle.wake_max_rows
     wake_points = []
     wake_strengths = []
     for k, (pts, u_ind, b) in enumerate(zip(snap.wake_points, transport, bound)):
@@ -527,9 +528,14 @@ def step(model: AeroModel, snap: AeroSnapshot, x_end: np.ndarray) -> tuple[AeroS
             # frame part at the trial end state: Earth-fixed fluid seen from body axes
             frame_velocity = frame.freestream_body - np.cross(frame.omega_body, pts)
             moved = pts + model.dt * (u_ind + frame_velocity)
-        wake_points.append(_readonly(np.concatenate([b.rings[-1][None], moved], axis=0)))
         shed = snap.surface_gamma(model, k)[-1]  # Kelvin: Gamma_n of the TE rings
-        wake_strengths.append(_readonly(np.concatenate([shed[None], snap.wake_strengths[k]], axis=0)))
+        points = np.concatenate([b.rings[-1][None], moved], axis=0)
+        strengths = np.concatenate([shed[None], snap.wake_strengths[k]], axis=0)
+        if max_rows is not None and strengths.shape[0] > max_rows:
+            # truncation: the oldest rings leave the computation (their vorticity is lost)
+            points, strengths = points[: max_rows + 1], strengths[:max_rows]
+        wake_points.append(_readonly(points))
+        wake_strengths.append(_readonly(strengths))
     wake_points_t = tuple(wake_points)
     wake_strengths_t = tuple(wake_strengths)
     wake = _wake_segments(model, wake_points_t, wake_strengths_t)

@@ -110,6 +110,7 @@ class VehicleModel:
     wind_earth: tuple[float, float, float]
     wake_model: str  # "free" or "prescribed"
     core_growth_factor: float  # Squire's eddy-viscosity factor delta
+    wake_max_rows: int | None  # keep only the newest rows (None: the whole wake)
     ground: GroundPlane | None
     external_loads: Callable[..., Any] | None
 
@@ -371,6 +372,9 @@ def parse_vehicle(data: dict, source: str = "<vehicle>", base: Path | None = Non
     wake_f = top.sub("wake", optional=True) or _Fields({}, "wake", source)
     wake_model = wake_f.string("model", "free", ("free", "prescribed"))
     core_growth = wake_f.number("core_growth_factor", DEFAULT_CORE_GROWTH_FACTOR, nonnegative=True)
+    max_rows = wake_f.raw("max_rows", None)
+    if max_rows is not None:
+        max_rows = wake_f.integer("max_rows", minimum=1)
     wake_f.finish()
 
     ground_f = top.sub("ground", optional=True)
@@ -396,6 +400,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>", base: Path | None = Non
         wind_earth=wind,
         wake_model=wake_model,
         core_growth_factor=core_growth,
+        wake_max_rows=max_rows,
         ground=ground,
         external_loads=external,
     )
