@@ -15,7 +15,7 @@ import numpy as np
 
 from flapcosim.aerodynamics.vehicle import Kinematics, WingDef
 
-_MIRROR = np.array([1.0, -1.0, 1.0])
+MIRROR_Y = np.array([1.0, -1.0, 1.0])  # reflection in the body x-z plane
 
 
 @dataclass(frozen=True)
@@ -170,8 +170,8 @@ def surface_grid(surface: Surface, t: float, dt_fd: float) -> tuple[np.ndarray, 
     grid = surface.hinge + rel @ rot.T
     velocity = rel @ rot_rate.T
     if surface.mirrored:
-        grid = (grid * _MIRROR)[:, ::-1, :]
-        velocity = (velocity * _MIRROR)[:, ::-1, :]
+        grid = (grid * MIRROR_Y)[:, ::-1, :]
+        velocity = (velocity * MIRROR_Y)[:, ::-1, :]
     return np.ascontiguousarray(grid), np.ascontiguousarray(velocity)
 
 

@@ -19,7 +19,14 @@ from typing import Any
 import numpy as np
 
 from flapcosim import conventions
-from flapcosim.aerodynamics.geometry import BoundGeometry, Surface, bound_geometry, build_surfaces, ring_corners
+from flapcosim.aerodynamics.geometry import (
+    MIRROR_Y,
+    BoundGeometry,
+    Surface,
+    bound_geometry,
+    build_surfaces,
+    ring_corners,
+)
 from flapcosim.aerodynamics.lattice import (
     Segments,
     ground_image_affine,
@@ -40,7 +47,7 @@ class AeroModel:
     offsets: tuple[int, ...]  # start of each surface's rings in the flat strength vector
     panel_count: int
     # Every wing mirrored (surfaces alternate right, left) and symmetry use enabled:
-    # a mirror-symmetric flow is then computed on the right halves only (see `_MIRROR`).
+    # a mirror-symmetric flow is then computed on the right halves only (see `MIRROR_Y`).
     exploit_symmetry: bool = True
 
     @property
@@ -234,12 +241,9 @@ def _with_image(segments: Segments, affine: tuple[np.ndarray, np.ndarray] | None
     return segments if affine is None else Segments.concat([segments, segments.image(affine)])
 
 
-_MIRROR = np.array([1.0, -1.0, 1.0])
-
-
 def _mirror_points(a: np.ndarray) -> np.ndarray:
     """The left-half image of a right-half (rows, ns + 1, 3) vertex grid or vector field."""
-    return np.ascontiguousarray((a * _MIRROR)[:, ::-1])
+    return np.ascontiguousarray((a * MIRROR_Y)[:, ::-1])
 
 
 def _frame_symmetric(model: AeroModel, frame: _Frame) -> bool:
@@ -449,8 +453,8 @@ def _loads(
     force_body = f_kj.sum(axis=0) + f_unsteady.sum(axis=0)
     moment_body = np.cross(mid, f_kj).sum(axis=0) + np.cross(centres, f_unsteady).sum(axis=0)
     if symmetric:
-        force_body = force_body + force_body * _MIRROR
-        moment_body = moment_body - moment_body * _MIRROR
+        force_body = force_body + force_body * MIRROR_Y
+        moment_body = moment_body - moment_body * MIRROR_Y
 
     body_from_wind, speed, alpha, beta = _wind_axes(-frame.freestream_body)
     ext_force, ext_moment = _external(model, t, frame, body_from_wind, speed, alpha, beta)
