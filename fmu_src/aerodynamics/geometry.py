@@ -170,9 +170,14 @@ def surface_grid(surface: Surface, t: float, dt_fd: float) -> tuple[np.ndarray, 
     grid = surface.hinge + rel @ rot.T
     velocity = rel @ rot_rate.T
     if surface.mirrored:
-        grid = (grid * MIRROR_Y)[:, ::-1, :]
-        velocity = (velocity * MIRROR_Y)[:, ::-1, :]
+        return mirror_grid(grid), mirror_grid(velocity)
     return np.ascontiguousarray(grid), np.ascontiguousarray(velocity)
+
+
+def mirror_grid(a: np.ndarray) -> np.ndarray:
+    """The left-half image of a right-half (rows, ns + 1, 3) grid of points or vectors:
+    reflected in the x-z plane and re-indexed so that j still runs in +y."""
+    return np.ascontiguousarray((a * MIRROR_Y)[:, ::-1])
 
 
 @dataclass(frozen=True)

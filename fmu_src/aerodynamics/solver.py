@@ -25,6 +25,7 @@ from flapcosim.aerodynamics.geometry import (
     Surface,
     bound_geometry,
     build_surfaces,
+    mirror_grid,
     ring_corners,
 )
 from flapcosim.aerodynamics.lattice import (
@@ -47,7 +48,7 @@ class AeroModel:
     offsets: tuple[int, ...]  # start of each surface's rings in the flat strength vector
     panel_count: int
     # Every wing mirrored (surfaces alternate right, left) and symmetry use enabled:
-    # a mirror-symmetric flow is then computed on the right halves only (see `MIRROR_Y`).
+    # a mirror-symmetric flow is then computed on the right halves only (see `_frame_symmetric`).
     exploit_symmetry: bool = True
 
     @property
@@ -241,11 +242,6 @@ def _with_image(segments: Segments, affine: tuple[np.ndarray, np.ndarray] | None
     return segments if affine is None else Segments.concat([segments, segments.image(affine)])
 
 
-def _mirror_points(a: np.ndarray) -> np.ndarray:
-    """The left-half image of a right-half (rows, ns + 1, 3) vertex grid or vector field."""
-    return np.ascontiguousarray((a * MIRROR_Y)[:, ::-1])
-
-
 def _frame_symmetric(model: AeroModel, frame: _Frame) -> bool:
     """Exactly mirror-symmetric flight: no side wind, no roll or yaw rate, and (with a
     ground plane, whose image then stays symmetric) no roll angle. Exact comparisons:
@@ -296,7 +292,7 @@ def induced_transport(model: AeroModel, snap: AeroSnapshot) -> tuple[np.ndarray,
         velocity = dict(zip(targets, _split_points(sources.velocity_at(flat), target_points)))
         if snap.symmetric:
             for k in targets:
-                velocity[k + 1] = _mirror_points(velocity[k])
+                velocity[k + 1] = mirror_grid(velocity[k])
         result = tuple(_readonly(velocity[k]) for k in range(len(model.surfaces)))
     snap._cache["transport"] = result
     return result
@@ -527,7 +523,7 @@ def step(model: AeroModel, snap: AeroSnapshot, x_end: np.ndarray) -> tuple[AeroS
     for k, (pts, u_ind, b) in enumerate(zip(snap.wake_points, transport, bound)):
         if symmetric and model.surfaces[k].mirrored:
             # the exact image of the right half just computed (k - 1)
-            moved = _mirror_points(moved)
+            moved = mirror_grid(moved)
         else:
             # frame part at the trial end state: Earth-fixed fluid seen from body axes
             frame_velocity = frame.freestream_body - np.cross(frame.omega_body, pts)
