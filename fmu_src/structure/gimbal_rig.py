@@ -43,9 +43,6 @@ class MujocoGimbalRig(MujocoComponent):
         inertia = validate_inertia(inertia_body)
         model = mujoco.MjModel.from_xml_string(gimbal_rig_xml(mass, inertia, dt / substeps))
         super().__init__(model, model.body("vehicle").id, dt, substeps, inertia)
-        joint = int(model.body_jntadr[self._body])
-        self._qpos = int(model.jnt_qposadr[joint])
-        self._qvel = int(model.jnt_dofadr[joint])
         self.set_state(check_state(x0))
 
     def state(self) -> np.ndarray:

@@ -74,6 +74,10 @@ class MujocoComponent(ABC):
         self._model = model
         self._data = mujoco.MjData(model)
         self._body = body_id
+        # the body's one joint (free or ball): where its coordinates sit in qpos/qvel
+        joint = int(model.body_jntadr[body_id])
+        self._qpos = int(model.jnt_qposadr[joint])
+        self._qvel = int(model.jnt_dofadr[joint])
         self._mass = validate_mass(model.body_mass[body_id])
         self._inertia = validate_inertia(self._inertia_from_model() if inertia_body is None else inertia_body)
         self._snapshot_size = mujoco.mj_stateSize(model, _SNAPSHOT_SPEC)

@@ -46,9 +46,6 @@ class MujocoRigidBody(MujocoComponent):
         self, model: mujoco.MjModel, body_id: int, dt: float, substeps: int, x0, inertia: np.ndarray | None = None
     ) -> None:
         super().__init__(model, body_id, dt, substeps, inertia)
-        joint = int(model.body_jntadr[body_id])
-        self._qpos = int(model.jnt_qposadr[joint])
-        self._qvel = int(model.jnt_dofadr[joint])
         self.set_state(check_state(x0))
 
     @classmethod
