@@ -200,7 +200,7 @@ def _frame(model: AeroModel, state: np.ndarray, where: str) -> _Frame:
         state=_readonly(state.copy()),
         rotation=rotation,
         freestream_body=rotation.T @ (wind - state[conventions.VELOCITY]),
-        omega_body=rotation.T @ state[conventions.ANGULAR_VELOCITY],
+        omega_body=conventions.omega_body_from_earth(state[conventions.ANGULAR_VELOCITY], rotation),
         attitude_deg=attitude_deg,
     )
 

@@ -13,6 +13,8 @@ from flapcosim.conventions import (
     VELOCITY,
     euler_from_matrix,
     matrix_from_quat,
+    omega_body_from_earth,
+    omega_earth_from_body,
     quat_from_euler,
 )
 from flapcosim.structure.mass_properties import validate_inertia, validate_mass
@@ -54,7 +56,7 @@ class MujocoGimbalRig(MujocoComponent):
         x[POSITION] = self._p0 + self._v0 * (self._data.time - self._t0)
         x[ATTITUDE] = euler_from_matrix(rot)
         x[VELOCITY] = self._v0
-        x[ANGULAR_VELOCITY] = rot @ self._data.qvel[self._qvel : self._qvel + 3]
+        x[ANGULAR_VELOCITY] = omega_earth_from_body(self._data.qvel[self._qvel : self._qvel + 3], rot)
         return x
 
     def set_state(self, x: Sequence[float], time: float = 0.0) -> None:
@@ -65,5 +67,5 @@ class MujocoGimbalRig(MujocoComponent):
         mujoco.mj_resetData(self._model, self._data)
         self._data.time = float(time)
         self._data.qpos[self._qpos : self._qpos + 4] = quat
-        self._data.qvel[self._qvel : self._qvel + 3] = matrix_from_quat(quat).T @ s[ANGULAR_VELOCITY]
+        self._data.qvel[self._qvel : self._qvel + 3] = omega_body_from_earth(s[ANGULAR_VELOCITY], matrix_from_quat(quat))
         mujoco.mj_forward(self._model, self._data)

@@ -14,6 +14,8 @@ from flapcosim.conventions import (
     VELOCITY,
     euler_from_matrix,
     matrix_from_quat,
+    omega_body_from_earth,
+    omega_earth_from_body,
     quat_from_euler,
 )
 from flapcosim.structure.mass_properties import validate_inertia, validate_mass
@@ -97,7 +99,7 @@ class MujocoRigidBody(MujocoComponent):
         x[ATTITUDE] = euler_from_matrix(rot)
         x[VELOCITY] = qvel[self._qvel : self._qvel + 3]
         # A free joint's angular velocity is in body axes; the spec wants Earth axes.
-        x[ANGULAR_VELOCITY] = rot @ qvel[self._qvel + 3 : self._qvel + 6]
+        x[ANGULAR_VELOCITY] = omega_earth_from_body(qvel[self._qvel + 3 : self._qvel + 6], rot)
         return x
 
     def set_state(self, x: Sequence[float], time: float = 0.0) -> None:
@@ -109,7 +111,7 @@ class MujocoRigidBody(MujocoComponent):
         self._data.qpos[self._qpos : self._qpos + 3] = s[POSITION]
         self._data.qpos[self._qpos + 3 : self._qpos + 7] = quat
         self._data.qvel[self._qvel : self._qvel + 3] = s[VELOCITY]
-        self._data.qvel[self._qvel + 3 : self._qvel + 6] = rot.T @ s[ANGULAR_VELOCITY]
+        self._data.qvel[self._qvel + 3 : self._qvel + 6] = omega_body_from_earth(s[ANGULAR_VELOCITY], rot)
         mujoco.mj_forward(self._model, self._data)
 
 
