@@ -21,11 +21,11 @@ $(STAMP): pyproject.toml
 
 fmus: $(FMUS)
 
-$(BUILD)/flapcosim_aero.fmu: $(STAMP) fmu_src/slaves/flapcosim_aero_fmu.py fmu_src/slaves/build_aero_fmu.py models/flapper.toml
+$(BUILD)/flapcosim_aero.fmu: $(STAMP) fmu_src/flapcosim/slaves/flapcosim_aero_fmu.py fmu_src/flapcosim/slaves/build_aero_fmu.py models/flapper.toml
 	$(PY) -m flapcosim.slaves.build_aero_fmu $(BUILD)
 
 $(BUILD)/flapcosim_mujoco_body.fmu $(BUILD)/flapcosim_gimbal_rig.fmu $(BUILD)/flapcosim_c_rigid_body.fmu &: $(STAMP) \
-		$(wildcard fmu_src/structure/*.py fmu_src/structure/c_rigid_body/*) fmu_src/slaves/build_structure_fmus.py
+		$(wildcard fmu_src/flapcosim/structure/*.py fmu_src/flapcosim/structure/c_rigid_body/*) fmu_src/flapcosim/slaves/build_structure_fmus.py
 	$(PY) -m flapcosim.slaves.build_structure_fmus $(BUILD)
 
 run: fmus

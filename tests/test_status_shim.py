@@ -1,4 +1,4 @@
-"""The FMI status shim (fmu_src/slaves/fmi2_status_shim.c, flapcosim.slaves.status_shim).
+"""The FMI status shim (fmu_src/flapcosim/slaves/fmi2_status_shim.c, flapcosim.slaves.status_shim).
 
 In front of a recording fake library: every call is forwarded with its arguments and
 status; only a discarded doStep and a flagged exitInitializationMode change status.
