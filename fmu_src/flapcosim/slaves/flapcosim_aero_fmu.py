@@ -12,7 +12,10 @@ Semantics (spec/equations.md, "How this maps onto FMI"):
   no gravity);
 - the FMU state is the immutable snapshot plus the small variable vector, so
   get/set state are O(1) and every trial from one snapshot reuses its cached
-  induced wake transport.
+  induced wake transport;
+- serialized states are data only (flapcosim.state_codec, docs/state_format.md):
+  a state of another FMU or of another model (vehicle, dt, lattice, wake) is
+  refused with StateMismatchError and leaves the instance unchanged.
 
 Errors never raise out of the slave (pythonfmu turns any exception into fmi2Fatal):
 they are logged with status fmi2Error, `fmu.error` is set and `do_step` returns False,
@@ -24,9 +27,7 @@ from __future__ import annotations
 
 import json
 import math
-import pickle
 import traceback
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,17 @@ from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, 
 from pythonfmu.enums import Fmi2Status
 
 from flapcosim.conventions import LOAD_PORT_NAMES, STATE_PORT_NAMES
+from flapcosim.state_codec import (
+    DecodedState,
+    StateBytesError,
+    StateMismatchError,
+    check_identity,
+    decode_state,
+    encode_state,
+    snapshot_field_names,
+    snapshot_fields,
+    snapshot_from_fields,
+)
 
 # Value references: pythonfmu numbers variables in registration order, so the
 # order below IS the VR layout (README, "Ports"). All Real variables come first
@@ -64,7 +76,12 @@ FALLBACK_DT = 1.0e-3
 # while t accumulated as t += dt drifts by rounding that grows with the run.
 _DT_RTOL = 1.0e-6
 _TIME_RTOL = 1.0e-3
-_STATE_MAGIC = b"flapcosim-aero-state-v1"
+# The FMU state in the state container: its kind is the model identifier; layout 1 =
+# the Real variables ("real") plus the solver snapshot ("snapshot.*", absent before
+# initialization).
+STATE_KIND = "flapcosim_aero"
+STATE_LAYOUT = 1
+_SNAPSHOT_PREFIX = "snapshot."
 
 _STATE_DESCRIPTIONS = {
     "p": ("CG position, Earth axes, interval-end trial state", "m"),
@@ -78,17 +95,46 @@ _LOAD_DESCRIPTIONS = {
 }
 
 
-@dataclass(frozen=True, eq=False)
 class AeroFmuState:
-    """What fmi2GetFMUstate holds: the immutable snapshot plus a copy of the Real variables.
+    """What fmi2GetFMUstate holds: the immutable snapshot, a copy of the Real variables,
+    and the identity of the model the snapshot belongs to (None before initialization).
 
     `real` is read-only, so restoring the same state any number of times cannot
     be corrupted by a later step (set-state copies out of it). The wake ring count
-    and total bound circulation are functions of the snapshot, not stored.
+    and total bound circulation are functions of the snapshot, not stored. A state
+    decoded from bytes without its instance (pythonfmu's static hook) keeps the
+    checked container until the first set-state builds the snapshot against the
+    instance's model (`snapshot_for`).
     """
 
-    snapshot: Any
-    real: np.ndarray
+    __slots__ = ("real", "identity", "_snapshot", "_pending")
+
+    def __init__(self, real: np.ndarray, snapshot: Any, identity: dict | None,
+                 pending: DecodedState | None = None) -> None:
+        self.real = real
+        self.identity = identity
+        self._snapshot = snapshot
+        self._pending = pending
+
+    @property
+    def has_snapshot(self) -> bool:
+        return self._snapshot is not None or self._pending is not None
+
+    def snapshot_for(self, model: Any) -> Any:
+        """The snapshot, built and checked against `model` on first use (StateBytesError)."""
+        if self._pending is not None:
+            self._pending.expect_names(["real", *snapshot_field_names(model, _SNAPSHOT_PREFIX)])
+            self._snapshot = snapshot_from_fields(self._pending, model, _SNAPSHOT_PREFIX)
+            self._pending = None
+        return self._snapshot
+
+    def fields(self) -> dict[str, Any]:
+        if self._pending is not None:
+            return dict(self._pending.fields)
+        fields: dict[str, Any] = {"real": self.real}
+        if self._snapshot is not None:
+            fields.update(snapshot_fields(self._snapshot, _SNAPSHOT_PREFIX))
+        return fields
 
 
 def _read_defaults(resources: str | None) -> dict:
@@ -122,6 +168,7 @@ class FlapcosimAero(Fmi2Slave):
         self._circulation_of: Any = None  # the snapshot _real[VR_CIRCULATION] belongs to
         self._t_start = 0.0
         self._model: Any = None
+        self._identity: dict | None = None  # of _model (flapcosim.state_identity), for saved states
         self._vehicle: Any = None
         self._snapshot: Any = None
         self._init_error: str | None = None
@@ -248,7 +295,7 @@ class FlapcosimAero(Fmi2Slave):
             self._failed = 0
         except Exception as exc:  # noqa: BLE001 - anything else would be fmi2Fatal
             self._init_error = f"initialization failed: {_describe(exc)}"
-            self._model = self._snapshot = None
+            self._model = self._snapshot = self._identity = None
             self._real[_INIT_OUTPUTS] = math.nan
             self._circulation_of = None
             self._failed = 1
@@ -259,6 +306,7 @@ class FlapcosimAero(Fmi2Slave):
         # instantiates the class, and neither needs the solver or the JIT.
         from flapcosim.aerodynamics.solver import build_aero_model, initial_snapshot
         from flapcosim.aerodynamics.vehicle import load_vehicle
+        from flapcosim.state_identity import aero_identity
 
         dt = float(self._real[VR_DT])
         if not (math.isfinite(dt) and dt > 0.0):
@@ -268,7 +316,8 @@ class FlapcosimAero(Fmi2Slave):
         model = build_aero_model(vehicle, dt)
         # validates x0 (finite, Euler angles in (-180, 180]); the lazy JIT happens here
         snapshot, load = initial_snapshot(model, self._real[VR_STATE].copy(), self._t_start)
-        self._vehicle, self._model = vehicle, model
+        identity = aero_identity(model)
+        self._vehicle, self._model, self._identity = vehicle, model, identity
         self._real[VR_REFERENCE] = (vehicle.reference.c_ref, vehicle.reference.s_ref, vehicle.reference.b_ref)
         self._publish(snapshot, load)
         self.log(f"initialized: vehicle {path}, dt = {dt!r} s, t0 = {self._t_start!r} s", Fmi2Status.ok)
@@ -315,29 +364,67 @@ class FlapcosimAero(Fmi2Slave):
     def _get_fmu_state(self) -> AeroFmuState:
         real = self._real.copy()
         real.flags.writeable = False
-        return AeroFmuState(self._snapshot, real)
+        return AeroFmuState(real, self._snapshot, self._identity if self._snapshot is not None else None)
 
     def _set_fmu_state(self, state: AeroFmuState) -> None:
+        """Restore a state; StateMismatchError / StateBytesError, and the instance
+        unchanged, when it is not a state of this FMU and model."""
+        snapshot = self._checked_snapshot(state)
         # The snapshot is immutable, so the reference is safe; the variables are
         # copied out of the saved array, so the saved state can be restored again.
-        self._snapshot = state.snapshot
+        self._snapshot = snapshot
         np.copyto(self._real, state.real)
         self._circulation_of = None
 
+    def _checked_snapshot(self, state: Any) -> Any:
+        """The state's snapshot once it is known to fit this instance; raises otherwise."""
+        if not isinstance(state, AeroFmuState):
+            raise StateMismatchError(f"not a state of FMU {STATE_KIND!r} (got {type(state).__name__})")
+        mine = self._identity if self._snapshot is not None else None
+        if state.has_snapshot or mine is not None:
+            check_identity(STATE_KIND, state.identity if state.has_snapshot else None, STATE_KIND, mine)
+        snapshot = state.snapshot_for(self._model)
+        if snapshot is not None:
+            if state.real[VR_DT] != self._real[VR_DT]:
+                raise StateBytesError(f"{STATE_KIND} state: its dt variable {state.real[VR_DT]!r} differs from "
+                                      f"its model's dt {self._real[VR_DT]!r}")
+            state.identity = mine  # equal content; the next restore takes the `is` fast path
+        return snapshot
+
+    def serialize_state(self, state: AeroFmuState) -> bytes:
+        """fmi2SerializeFMUstate: the state as container bytes (docs/state_format.md)."""
+        if not isinstance(state, AeroFmuState):
+            raise StateMismatchError(f"not a state of FMU {STATE_KIND!r} (got {type(state).__name__})")
+        return self._fmu_state_to_bytes(state)
+
+    def deserialize_state(self, data: bytes) -> AeroFmuState:
+        """fmi2DeSerializeFMUstate: the state in `data`, fully checked against this
+        instance (kind, model identity, every field); StateBytesError or its subclass
+        StateMismatchError otherwise. The instance itself is not touched."""
+        state = self._fmu_state_from_bytes(data)
+        self._checked_snapshot(state)
+        return state
+
     @staticmethod
     def _fmu_state_to_bytes(state: AeroFmuState) -> bytes:
-        # A plain tuple: the slave module is importable under a different name in
-        # another process (FMU resources vs flapcosim.slaves), the solver types are not.
-        payload = (_STATE_MAGIC, state.snapshot, np.array(state.real))
-        return pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL)
+        # pythonfmu's hook (no instance): the state carries its own identity.
+        return encode_state(STATE_KIND, state.fields(), layout=STATE_LAYOUT, identity=state.identity)
 
     @staticmethod
     def _fmu_state_from_bytes(data: bytes) -> AeroFmuState:
-        magic, snapshot, real = pickle.loads(data)
-        if magic != _STATE_MAGIC:
-            raise ValueError("not a serialized flapcosim aero FMU state")
-        real.flags.writeable = False
-        return AeroFmuState(snapshot, real)  # unpickling marks the snapshot read-only again
+        # pythonfmu's hook (no instance): the container, kind and variables are checked
+        # here; the snapshot against the model at set-state (AeroFmuState.snapshot_for).
+        decoded = decode_state(data, kind=STATE_KIND, layout=STATE_LAYOUT)
+        real = decoded.array("real", "<f8", (N_REAL,))
+        extra = [name for name in decoded.fields if name != "real"]
+        if any(not name.startswith(_SNAPSHOT_PREFIX) for name in extra):
+            raise StateBytesError(f"{STATE_KIND} state: unexpected field(s) "
+                                  f"{[n for n in extra if not n.startswith(_SNAPSHOT_PREFIX)][:5]}")
+        if extra and decoded.identity is None:
+            raise StateBytesError(f"{STATE_KIND} state: a snapshot without a model identity")
+        if not extra:
+            return AeroFmuState(real, None, None)
+        return AeroFmuState(real, None, decoded.identity, pending=decoded)
 
 
 def _describe(exc: BaseException) -> str:

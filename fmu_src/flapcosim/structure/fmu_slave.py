@@ -18,6 +18,11 @@ The build puts flapcosim's status shim (flapcosim.slaves.status_shim) in front o
 linux64 library: it turns that Discard into fmi2Error and reads `fmu.error` after
 exitInitializationMode to return fmi2Error there. Invalid parameters make the outputs
 NaN as well.
+
+Saved states are data only (flapcosim.state_codec, docs/state_format.md): kind = the
+model identifier, fields native / load / out, and the model identity (mass, inertia,
+dt, substeps, MuJoCo model); a state of another FMU or model is refused with
+StateMismatchError and leaves the instance unchanged.
 """
 from __future__ import annotations
 
@@ -29,7 +34,16 @@ import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
-from flapcosim.conventions import LOAD_PORT_NAMES, STATE_PORT_NAMES
+from flapcosim.conventions import LOAD_PORT_NAMES, LOAD_SIZE, STATE_PORT_NAMES, STATE_SIZE
+from flapcosim.state_codec import (
+    StateBytesError,
+    StateMismatchError,
+    check_identity,
+    decode_state,
+    encode_state,
+    mujoco_identity,
+    mujoco_native_from_fields,
+)
 from flapcosim.structure.mass_properties import inertia_from_components, mean_principal_inertia
 from flapcosim.structure.mujoco_component import MujocoComponent
 
@@ -40,6 +54,22 @@ INITIAL_PORT_NAMES = tuple(n.replace("state.", "initial.") for n in STATE_PORT_N
 _STEP_RTOL = 1e-9
 # Value reference of `fmu.error`, written into the FMU for the status shim.
 VR_ERROR_FLAG = 42
+# Serialized FMU states: kinds are the model identifiers of the slaves built on this class.
+STATE_KINDS = ("flapcosim_mujoco_body", "flapcosim_gimbal_rig")
+STATE_LAYOUT = 1
+_STATE_FIELDS = ("native", "load", "out")
+
+
+class StructureFmuState:
+    """What fmi2GetFMUstate holds: MuJoCo's integration state (empty before
+    initialization), the inputs and outputs (all read-only), and the FMU kind and
+    model identity they belong to (identity None before initialization)."""
+
+    __slots__ = ("kind", "identity", "native", "load", "out")
+
+    def __init__(self, kind: str, identity: dict | None, native: np.ndarray, load: np.ndarray, out: np.ndarray) -> None:
+        self.kind, self.identity = kind, identity
+        self.native, self.load, self.out = native, load, out
 
 
 class StructureSlave(Fmi2Slave):
@@ -57,6 +87,7 @@ class StructureSlave(Fmi2Slave):
         self._x0 = np.zeros(12)
         self.vehicle_file = ""
         self._component: MujocoComponent | None = None
+        self._identity: dict | None = None  # of _component (flapcosim.state_identity), for saved states
         self._error: str | None = None
         self._failed = 0  # fmu.error
         self._diag[:] = (self.mass, float(np.sum(self._inertia[:3]) / 3.0))
@@ -104,13 +135,16 @@ class StructureSlave(Fmi2Slave):
     def exit_initialization_mode(self) -> None:
         try:
             mass, inertia = self._mass_properties()
-            self._component = self._make_component(mass, inertia, self.dt, self.substeps, self._x0.copy())
+            self._component = None
+            component = self._make_component(mass, inertia, self.dt, self.substeps, self._x0.copy())
+            self._identity = mujoco_identity(component)
+            self._component = component
             self._out[:] = self._component.state()
             self._diag[:] = (self._component.mass, mean_principal_inertia(self._component.inertia_body))
             self._error = None
             self._failed = 0
         except Exception as exc:  # noqa: BLE001 - every failure must become a logged error, not fmi2Fatal
-            self._component = None
+            self._component = self._identity = None
             self._error = f"{self.instance_name}: invalid parameters: {exc}"
             self._out[:] = np.nan
             self._diag[:] = np.nan
@@ -149,32 +183,81 @@ class StructureSlave(Fmi2Slave):
             return self._fail(f"{self.instance_name}: doStep failed: {exc!r}\n{traceback.format_exc()}")
 
     # --- rollback -------------------------------------------------------------------------------
-    def _get_fmu_state(self) -> dict[str, np.ndarray]:
+    def _get_fmu_state(self) -> StructureFmuState:
         native = self._component.save() if self._component is not None else np.empty(0)
-        state = {"native": native, "load": self._load.copy(), "out": self._out.copy()}
-        for arr in state.values():
+        load, out = self._load.copy(), self._out.copy()
+        for arr in (native, load, out):
             arr.flags.writeable = False  # a snapshot is restored many times: catch any aliasing
-        return state
+        return StructureFmuState(self.modelName, self._identity, native, load, out)
 
-    def _set_fmu_state(self, state: dict[str, np.ndarray]) -> None:
+    def _set_fmu_state(self, state: StructureFmuState) -> None:
+        """Restore a state; StateMismatchError / StateBytesError, and the instance
+        unchanged, when it is not a state of this FMU and model."""
+        self._check_state(state)
         if self._component is None:
-            self.log(f"{self.instance_name}: setFMUstate on an uninitialised instance ignored", Fmi2Status.error)
+            # a state taken before initialization, restored before initialization: the
+            # inputs only (the outputs are not defined yet)
+            np.copyto(self._load, state.load)
             return
         # Copy OUT of the snapshot: it will be restored again for the next trial.
-        self._component.restore(state["native"])
-        np.copyto(self._load, state["load"])
-        np.copyto(self._out, state["out"])
+        self._component.restore(state.native)
+        np.copyto(self._load, state.load)
+        np.copyto(self._out, state.out)
+
+    def _check_state(self, state: object) -> None:
+        if not isinstance(state, StructureFmuState):
+            raise StateMismatchError(f"not a state of FMU {self.modelName!r} (got {type(state).__name__})")
+        check_identity(state.kind, state.identity, self.modelName, self._identity)
+        size = self._component.native_state_size if self._component is not None else 0
+        if state.native.shape != (size,):
+            raise StateBytesError(f"{state.kind} state: MuJoCo integration state of {state.native.size} numbers, "
+                                  f"this model has {size}")
+        if not np.all(np.isfinite(state.native)):
+            raise StateBytesError(f"{state.kind} state: MuJoCo's integration state is not finite")
+        state.identity = self._identity  # equal content; the next restore takes the `is` fast path
+
+    def serialize_state(self, state: StructureFmuState) -> bytes:
+        """fmi2SerializeFMUstate: the state as container bytes (docs/state_format.md)."""
+        if not isinstance(state, StructureFmuState):
+            raise StateMismatchError(f"not a state of FMU {self.modelName!r} (got {type(state).__name__})")
+        return self._fmu_state_to_bytes(state)
+
+    def deserialize_state(self, data: bytes) -> StructureFmuState:
+        """fmi2DeSerializeFMUstate: the state in `data`, fully checked against this
+        instance (kind, model identity, sizes); StateBytesError or its subclass
+        StateMismatchError otherwise. The instance itself is not touched."""
+        state = self._fmu_state_from_bytes(data)
+        self._check_state(state)
+        return state
 
     @staticmethod
-    def _fmu_state_to_bytes(state: dict[str, np.ndarray]) -> bytes:
-        # Flat float64 with a length header: no pickle, so deserialising is safe.
-        native = np.asarray(state["native"], dtype=float)
-        return np.concatenate(([float(native.size)], native, state["load"], state["out"])).tobytes()
+    def _fmu_state_to_bytes(state: StructureFmuState) -> bytes:
+        # pythonfmu's hook (no instance): the state carries its own kind and identity.
+        fields = {"native": state.native, "load": state.load, "out": state.out}
+        return encode_state(state.kind, fields, layout=STATE_LAYOUT, identity=state.identity)
 
     @staticmethod
-    def _fmu_state_from_bytes(data: bytes) -> dict[str, np.ndarray]:
-        flat = np.frombuffer(bytes(data), dtype=float)
-        n = int(flat[0])
-        if flat.size != 1 + n + 18:
-            raise ValueError(f"serialized structure state has {flat.size} numbers, expected {1 + n + 18}")
-        return {"native": flat[1 : 1 + n].copy(), "load": flat[1 + n : 7 + n].copy(), "out": flat[7 + n :].copy()}
+    def _fmu_state_from_bytes(data: bytes) -> StructureFmuState:
+        # pythonfmu's hook (no instance): the container and field shapes are checked
+        # here; kind and model against the instance at set-state.
+        decoded = decode_state(data, layout=None)
+        if decoded.kind not in STATE_KINDS:
+            raise StateMismatchError(f"state of FMU {decoded.kind!r}, this is a MuJoCo structure FMU "
+                                     f"({' or '.join(STATE_KINDS)})")
+        if decoded.layout != STATE_LAYOUT:
+            raise StateBytesError(f"{decoded.kind} state has layout {decoded.layout}, "
+                                  f"this flapcosim reads layout {STATE_LAYOUT}")
+        decoded.expect_names(_STATE_FIELDS)
+        native = decoded.fields["native"]
+        size = native.size if isinstance(native, np.ndarray) and native.ndim == 1 else -1
+        if size < 0:
+            raise StateBytesError(f"{decoded.kind} state: field 'native' must be a 1-D array")
+        if (size == 0) != (decoded.identity is None):
+            raise StateBytesError(f"{decoded.kind} state: MuJoCo state and model identity must come together")
+        return StructureFmuState(
+            decoded.kind,
+            decoded.identity,
+            mujoco_native_from_fields(decoded, size),
+            decoded.array("load", "<f8", (LOAD_SIZE,)),
+            decoded.array("out", "<f8", (STATE_SIZE,)),
+        )

@@ -47,6 +47,10 @@ class MujocoGimbalRig(MujocoComponent):
         super().__init__(model, model.body("vehicle").id, dt, substeps, inertia)
         self.set_state(check_state(x0))
 
+    def identity_items(self) -> dict[str, object]:
+        # the prescribed CG path is not in MuJoCo's state: a state of another path does not fit
+        return {"path_p0": self._p0.tolist(), "path_v0": self._v0.tolist(), "path_t0": self._t0}
+
     def state(self) -> np.ndarray:
         # The body frame is world-aligned at the pivot, so the ball joint's quaternion is
         # the attitude and its angular velocity is in body axes.

@@ -112,6 +112,16 @@ class MujocoComponent(ABC):
         return float(self._data.time)
 
     @property
+    def native_state_size(self) -> int:
+        """Length of the `save()` array."""
+        return self._snapshot_size
+
+    def identity_items(self) -> dict[str, object]:
+        """Model data outside MuJoCo's model that a saved state depends on (JSON-able);
+        part of the state identity (flapcosim.state_identity)."""
+        return {}
+
+    @property
     def model(self) -> mujoco.MjModel:
         return self._model
 
