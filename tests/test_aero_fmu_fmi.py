@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import shutil
 import subprocess
 import sys
@@ -534,3 +535,55 @@ def test_time_drift_of_an_accumulating_master_is_accepted(aero_fmu):
         t += DT
     _expect_error(inst, t + DT, DT, prescribed_state(4), "the FMU state is at t = 0.003")
     inst.close()
+
+
+_REFUSAL_SCRIPT = """
+import json, os, sys
+import numpy as np
+from fmpy.fmi1 import FMICallException
+from test_aero_fmu_support import DT, FmuInstance, in_process_run, prescribed_state
+fmu, vehicle, case = sys.argv[1:4]
+out = {}
+other = FmuInstance(fmu, "other")
+other.initialize(prescribed_state(0), dt=2 * DT)
+foreign = other.slave.getFMUstate()
+inst = FmuInstance(fmu, "this")
+inst.initialize(prescribed_state(0))
+inst.step(0.0, DT, prescribed_state(1))
+try:
+    if case == "other dt":
+        inst.slave.setFMUstate(foreign)
+    else:
+        own = inst.slave.getFMUstate()
+        data = bytearray(inst.slave.serializeFMUstate(own))
+        data[len(data) // 2] ^= 0x04
+        inst.slave.deSerializeFMUstate(bytes(data))
+    out["status"] = 0
+except FMICallException as exc:
+    out["status"] = exc.status
+out["errors"] = inst.errors()
+if case == "other dt":
+    out["dt"] = inst.real("dt")
+    _, _, ref = in_process_run(vehicle, 2)
+    out["next_step_identical"] = bool(np.array_equal(inst.step(DT, DT, prescribed_state(2)), ref[2]))
+print(json.dumps(out), flush=True)
+os._exit(0)  # pythonfmu 0.7 may abort at unload (README)
+"""
+
+
+@pytest.mark.parametrize("case, message", [("other dt", f"model fingerprint differs: dt {2 * DT!r} vs {DT!r}"),
+                                           ("flipped byte", "checksum mismatch")])
+def test_a_state_of_another_dt_or_with_a_flipped_byte_is_refused(aero_fmu, case, message):
+    """Issue 12: a state taken with another dt used to change this instance's dt silently,
+    and a serialized state with one byte flipped was accepted (no integrity check).
+    Each case in its own process: pythonfmu 0.7's native layer is not safe to keep
+    using after an exception in a state call."""
+    fmu, vehicle = aero_fmu
+    result = subprocess.run([sys.executable, "-c", _REFUSAL_SCRIPT, str(fmu), str(vehicle), case],
+                            capture_output=True, text=True, timeout=300, cwd=Path(__file__).parent)
+    assert result.returncode == 0, result.stderr[-3000:]
+    out = json.loads(result.stdout.strip().splitlines()[-1])
+    assert out["status"] >= FMI2_ERROR
+    assert any(message in m for m in out["errors"]), out["errors"]
+    if case == "other dt":
+        assert out["dt"] == DT and out["next_step_identical"]

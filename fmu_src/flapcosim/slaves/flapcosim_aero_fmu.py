@@ -22,6 +22,8 @@ they are logged with status fmi2Error, `fmu.error` is set and `do_step` returns 
 leaving the FMU state unchanged. pythonfmu 0.7 reports that as fmi2Discard (and a
 failed exitInitializationMode as fmi2OK); the build's status shim
 (flapcosim.slaves.status_shim) turns both into fmi2Error on linux64.
+The one exception: refusing a state (set-state, deserialize) raises StateBytesError,
+which pythonfmu 0.7 reports as fmi2Fatal with the message; the instance is unchanged.
 """
 from __future__ import annotations
 
