@@ -45,6 +45,7 @@ from flapcosim.state_codec import (
     check_identity,
     decode_state,
     encode_state,
+    fingerprint_of,
     snapshot_field_names,
     snapshot_fields,
     snapshot_from_fields,
@@ -117,6 +118,11 @@ class AeroFmuState:
         self.identity = identity
         self._snapshot = snapshot
         self._pending = pending
+
+    @property
+    def fingerprint(self) -> str | None:
+        """SHA-256 of the model identity (None before initialization)."""
+        return None if self.identity is None else fingerprint_of(self.identity)
 
     @property
     def has_snapshot(self) -> bool:

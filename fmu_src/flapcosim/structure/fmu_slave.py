@@ -22,7 +22,8 @@ NaN as well.
 Saved states are data only (flapcosim.state_codec, docs/state_format.md): kind = the
 model identifier, fields native / load / out, and the model identity (mass, inertia,
 dt, substeps, MuJoCo model); a state of another FMU or model is refused with
-StateMismatchError and leaves the instance unchanged.
+StateMismatchError (raised: pythonfmu 0.7 reports it as fmi2Fatal with the message)
+and leaves the instance unchanged.
 """
 from __future__ import annotations
 
@@ -41,6 +42,7 @@ from flapcosim.state_codec import (
     check_identity,
     decode_state,
     encode_state,
+    fingerprint_of,
     mujoco_identity,
     mujoco_native_from_fields,
 )
@@ -70,6 +72,11 @@ class StructureFmuState:
     def __init__(self, kind: str, identity: dict | None, native: np.ndarray, load: np.ndarray, out: np.ndarray) -> None:
         self.kind, self.identity = kind, identity
         self.native, self.load, self.out = native, load, out
+
+    @property
+    def fingerprint(self) -> str | None:
+        """SHA-256 of the model identity (None before initialization)."""
+        return None if self.identity is None else fingerprint_of(self.identity)
 
 
 class StructureSlave(Fmi2Slave):
