@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import enum
 import hashlib
 import json
 import pickle
@@ -340,6 +341,8 @@ def test_model_digest_names_what_it_cannot_fingerprint():
     with pytest.raises(TypeError, match=r"Model.thing of type object"):
         model_digest(Model(0.1, object()))
     assert model_digest(Model(0.1, None)) != model_digest(Model(0.2, None))
+    method = enum.Enum("Method", "direct tree")
+    assert model_digest(Model(0.1, method.direct)) != model_digest(Model(0.1, method.tree))
 
 
 def test_a_snapshot_class_with_unknown_fields_is_not_silently_truncated(aero_run):

@@ -64,10 +64,9 @@ AERO_SNAPSHOT_LAYOUT = 1
 MUJOCO_STATE_KIND = "flapcosim.mujoco_state"
 MUJOCO_STATE_LAYOUT = 1
 
-# The snapshot's fields as this layout stores them; the transport cache is derived
-# data and is recomputed (identically) by the first step from a decoded snapshot.
+# The snapshot's fields as this layout stores them. Fields whose name starts with "_"
+# (the transport cache) are derived data, recomputed identically after decoding.
 _SNAPSHOT_FIELDS = ("t", "n", "state", "bound", "gamma", "gamma_prev", "wake_points", "wake_strengths", "symmetric")
-_SNAPSHOT_DERIVED = ("_cache",)
 _BOUND_FIELDS = ("rings", "ring_velocity", "collocation", "collocation_velocity", "normals", "areas", "panel_centres")
 _F8 = "<f8"
 
@@ -174,8 +173,8 @@ def _check_snapshot_class(cls: type) -> None:
     """Refuse to drop data: the solver's snapshot must hold exactly the fields stored here."""
     from flapcosim.aerodynamics.geometry import BoundGeometry
 
-    names = tuple(f.name for f in dataclasses.fields(cls))
-    if set(names) != set(_SNAPSHOT_FIELDS + _SNAPSHOT_DERIVED):
+    names = tuple(f.name for f in dataclasses.fields(cls) if not f.name.startswith("_"))
+    if set(names) != set(_SNAPSHOT_FIELDS):
         raise TypeError(f"{cls.__name__} has fields {names}, flapcosim.state_codec stores "
                         f"{_SNAPSHOT_FIELDS}: update the state layout (and its number)")
     bound_names = tuple(f.name for f in dataclasses.fields(BoundGeometry))

@@ -10,6 +10,7 @@ the same model.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import hashlib
 import struct
 from pathlib import Path
@@ -22,8 +23,9 @@ _IGNORED_FIELDS = frozenset({"source_path"})
 
 
 def model_digest(value: Any) -> str:
-    """SHA-256 (hex) over a canonical walk of a model: dataclasses, arrays, numbers,
-    strings, tuples, dicts and functions (by name and source file contents).
+    """SHA-256 (hex) over a canonical walk of a model: dataclasses (fields whose name
+    starts with "_" are caches and left out), arrays, numbers, strings, enums, tuples,
+    dicts and functions (by name and source file contents).
 
     TypeError names the path of anything else, so that a new kind of model field
     is noticed (and taught here) rather than silently left out of the identity.
@@ -70,7 +72,9 @@ def mujoco_identity(component: Any) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- internals
 def _feed(digest: Any, value: Any, path: str) -> None:
-    if value is None or isinstance(value, (bool, int, str)):
+    if isinstance(value, enum.Enum):
+        digest.update(f"enum:{type(value).__qualname__}.{value.name};".encode())
+    elif value is None or isinstance(value, (bool, int, str)):
         digest.update(f"{type(value).__name__}:{value!r};".encode())
     elif isinstance(value, float):
         digest.update(b"float:" + struct.pack("<d", value))
