@@ -2,6 +2,7 @@
 
     flapcosim run [SCENARIO] [--out DIR] [--quiet] [--structure KIND_OR_PATH]
                   [--aero fmu|in_process] [--mode strong|loose] [--aero-fmu PATH]
+                  [--accelerator aitken|constant|iqn-ils]
                   [--fmu-dir DIR] [--duration S] [--no-plots] [--log-level LEVEL]
     flapcosim plot RESULTS_DIR
 
@@ -23,7 +24,7 @@ from pathlib import Path
 from typing import Sequence
 
 from .assembly import FMU_DIR_ENV, REPOSITORY_ROOT, Assembly, assemble
-from .coupling import SubIterationCapWarning
+from .coupling import ACCELERATORS, SubIterationCapWarning
 from .progress import ProgressBar
 from .results import ResultsWriter, StepStatistics, write_summary
 from .scenario import Scenario, ScenarioError, load_scenario
@@ -55,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--aero", choices=("fmu", "in_process"), help="aerodynamics as the FMU or in process")
     run.add_argument("--aero-fmu", help="path to the aerodynamics FMU (implies --aero fmu)")
     run.add_argument("--mode", choices=("strong", "loose"), help="coupling mode")
+    run.add_argument("--accelerator", choices=ACCELERATORS, help="sub-iteration accelerator (docs/coupling_accelerators.md)")
     run.add_argument("--duration", type=float, help="simulated time [s], overrides the scenario")
     run.add_argument("--fmu-dir", help=f"folder to look for FMUs in first (also ${FMU_DIR_ENV})")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -72,7 +74,9 @@ def _apply_overrides(scenario: Scenario, args: argparse.Namespace) -> Scenario:
         if aero == "in_process":
             raise ScenarioError("command line: --aero-fmu contradicts --aero in_process")
         aero = "fmu"
-    scenario = scenario.with_overrides(mode=args.mode, structure=args.structure, aero=aero, output=args.out)
+    scenario = scenario.with_overrides(
+        mode=args.mode, structure=args.structure, accelerator=args.accelerator, aero=aero, output=args.out
+    )
     if args.aero_fmu:
         path = Path(args.aero_fmu).resolve()
         if not path.is_file():

@@ -1,4 +1,4 @@
-"""The coupled step: strong (the spec's Aitken-relaxed sub-iteration, §5-6) and loose.
+"""The coupled step: strong (the spec's sub-iteration, §5-6, Aitken or another accelerator) and loose.
 
 Both work on any pair of components behind `components.Component`:
 aerodynamics (12 state inputs read as the interval-END state, 6 load outputs) and
@@ -16,13 +16,19 @@ import numpy as np
 
 from flapcosim.conventions import ATTITUDE, attitude_degrees_checked
 
-from .accelerators import Accelerator, make_accelerator
+from .accelerators import (
+    ACCELERATOR_KINDS,
+    DEFAULT_FILTER_EPS,
+    DEFAULT_REUSE_STEPS,
+    Accelerator,
+    make_accelerator,
+)
 from .components import Component, FmuComponent
 
 LOGGER = logging.getLogger("flapcosim_runner.coupling")
 
 MODES = ("strong", "loose")
-ACCELERATORS = ("aitken", "constant")
+ACCELERATORS = ACCELERATOR_KINDS
 
 
 class SubIterationCapWarning(UserWarning):
@@ -40,6 +46,8 @@ class CouplingSettings:
     eps_div: float = 1e-20
     k_max: int = 20
     accelerator: str = "aitken"
+    iqn_reuse_steps: int = DEFAULT_REUSE_STEPS  # IQN-ILS only: steps whose columns are reused
+    iqn_filter_eps: float = DEFAULT_FILTER_EPS  # IQN-ILS only: QR filter threshold
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -54,9 +62,15 @@ class CouplingSettings:
             raise ValueError(f"coupling lambda_init: {self.lambda_init!r} must be a finite number > 0")
         if isinstance(self.k_max, bool) or not isinstance(self.k_max, int) or self.k_max < 0:
             raise ValueError(f"coupling k_max: {self.k_max!r} must be an integer >= 0")
+        if isinstance(self.iqn_reuse_steps, bool) or not isinstance(self.iqn_reuse_steps, int) or self.iqn_reuse_steps < 0:
+            raise ValueError(f"coupling iqn_reuse_steps: {self.iqn_reuse_steps!r} must be an integer >= 0")
+        if not (isinstance(self.iqn_filter_eps, (int, float)) and 0.0 < self.iqn_filter_eps < 1.0):
+            raise ValueError(f"coupling iqn_filter_eps: {self.iqn_filter_eps!r} must be a number in (0, 1)")
 
     def as_dict(self) -> dict[str, object]:
-        return {k: getattr(self, k) for k in ("mode", "eps_rel", "eps_abs", "lambda_init", "eps_div", "k_max", "accelerator")}
+        return {k: getattr(self, k) for k in (
+            "mode", "eps_rel", "eps_abs", "lambda_init", "eps_div", "k_max", "accelerator", "iqn_reuse_steps", "iqn_filter_eps",
+        )}
 
 
 @dataclass(frozen=True)
@@ -163,7 +177,8 @@ class CouplingStepper:
         if self.weights.shape != (12,) or not np.all(np.isfinite(self.weights)) or np.any(self.weights <= 0.0):
             raise ValueError(f"weighting matrix D must be 12 positive finite numbers, got {self.weights!r}")
         self.accelerator: Accelerator = make_accelerator(
-            settings.accelerator, self.weights, settings.lambda_init, settings.eps_div
+            settings.accelerator, self.weights, settings.lambda_init, settings.eps_div,
+            reuse_steps=settings.iqn_reuse_steps, filter_eps=settings.iqn_filter_eps,
         )
 
     def step(self, n: int, t_n: float, dt: float, x_n: np.ndarray, l_n: np.ndarray) -> StepRecord:
@@ -188,7 +203,7 @@ class CouplingStepper:
         return record
 
     def strong_step(self, n: int, t_n: float, dt: float, x_n: np.ndarray, l_n: np.ndarray) -> StepRecord:
-        """Spec §5-6: freeze, seed, trials with Aitken updates, accept x̃^(K), official solve."""
+        """Spec §5-6: freeze, seed, trials with accelerated updates, accept x̃^(K), official solve."""
         settings, weights = self.settings, self.weights
         aero, structure = self.aero, self.structure
         clock = _StepClock(aero, structure)
@@ -228,6 +243,8 @@ class CouplingStepper:
                     self.accelerator.last_factor, " (guard)" if self.accelerator.last_guarded else "",
                 )
             iterations = k
+            # The accepted trial's residual is information too (quasi-Newton columns).
+            self.accelerator.finish_step(x_trial, x_tilde)
             if capped:
                 warnings.warn(
                     SubIterationCapWarning(

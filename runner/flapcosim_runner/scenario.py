@@ -15,8 +15,9 @@
 
     [coupling]                        # all optional (spec defaults)
     mode = "strong"                   # strong | loose
-    accelerator = "aitken"            # aitken | constant
+    accelerator = "aitken"            # aitken | constant | iqn-ils (docs/coupling_accelerators.md)
     eps_rel = 1e-6, eps_abs = 1e-10, lambda_init = 0.5, eps_div = 1e-20, k_max = 20
+    iqn_reuse_steps = 8, iqn_filter_eps = 1e-2   # IQN-ILS only
 
     [structure]
     kind = "mujoco_fmu"               # mujoco (in process) | mujoco_fmu | c_fmu | gimbal_fmu | path/to/any.fmu
@@ -105,6 +106,7 @@ class Scenario:
         self,
         mode: str | None = None,
         structure: str | None = None,
+        accelerator: str | None = None,
         aero: str | None = None,
         output: str | Path | None = None,
     ) -> "Scenario":
@@ -112,7 +114,11 @@ class Scenario:
         where = "command line"
         result = self
         if mode is not None:
-            result = replace(result, coupling=_coupling_settings({**self.coupling.as_dict(), "mode": mode}, where))
+            result = replace(result, coupling=_coupling_settings({**result.coupling.as_dict(), "mode": mode}, where))
+        if accelerator is not None:
+            if accelerator not in ACCELERATORS:
+                raise ScenarioError(f"{where}: --accelerator = {accelerator!r} is not one of {', '.join(ACCELERATORS)}")
+            result = replace(result, coupling=_coupling_settings({**result.coupling.as_dict(), "accelerator": accelerator}, where))
         if structure is not None:
             result = replace(result, structure=_structure_choice(structure, None, self.structure.substeps, Path.cwd(), where, "--structure"))
         if aero is not None:
@@ -283,12 +289,13 @@ def parse_scenario(data: dict[str, Any], source: Path | None = None) -> Scenario
     values: dict[str, Any] = {}
     for key in ("mode", "accelerator"):
         values[key] = coupling_table.string(key, getattr(defaults, key))
-    for key in ("eps_rel", "eps_abs", "lambda_init", "eps_div"):
+    for key in ("eps_rel", "eps_abs", "lambda_init", "eps_div", "iqn_filter_eps"):
         values[key] = coupling_table.number(key, getattr(defaults, key))
-    k_max = coupling_table.get("k_max", defaults.k_max)
-    if isinstance(k_max, bool) or not isinstance(k_max, int) or k_max < 0:
-        raise coupling_table.error("k_max", f"{k_max!r} must be an integer >= 0")
-    values["k_max"] = k_max
+    for key in ("k_max", "iqn_reuse_steps"):
+        count = coupling_table.get(key, getattr(defaults, key))
+        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+            raise coupling_table.error(key, f"{count!r} must be an integer >= 0")
+        values[key] = count
     if values["mode"] not in MODES:
         raise coupling_table.error("mode", f"{values['mode']!r} is not one of {', '.join(MODES)}")
     if values["accelerator"] not in ACCELERATORS:
