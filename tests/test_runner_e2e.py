@@ -242,3 +242,17 @@ def test_gimbal_rig_fmu_on_the_command_line(fresh_fmus: Path, tmp_path: Path) ->
     assert np.all(data["p_z_m"] == 0.0)
     # Nose-up start above the 2.2 deg trim: a stable glider pitches down towards it.
     assert data["omega_y_rad_s"][5] < 0.0 and math.radians(2.0) < data["theta_rad"][-1] < math.radians(4.5)
+
+
+@pytest.mark.slow
+def test_iqn_ils_through_both_fmus_matches_in_process(fresh_fmus: Path, tmp_path: Path) -> None:
+    """The light glider (mu ~ 20) with IQN-ILS: the FMU path runs the same iterations bit for bit."""
+    scenario = MODELS / "light_glider.toml"
+    in_process = run_cli(scenario, tmp_path / "in_process", fresh_fmus, "--duration", "0.4")
+    fmus = run_cli(scenario, tmp_path / "fmus", fresh_fmus, "--duration", "0.4", "--aero", "fmu", "--structure", "mujoco_fmu")
+    assert fmus["components"]["aerodynamics"].startswith("FMU ") and fmus["components"]["structure"].startswith("FMU ")
+    for summary in (in_process, fmus):
+        assert summary["scenario"]["coupling"]["accelerator"] == "iqn-ils"
+        assert summary["steps_done"] == 10 and summary["capped_steps"] == 0 and summary["mean_K"] < 5.0
+    assert np.array_equal(trajectory(tmp_path / "fmus"), trajectory(tmp_path / "in_process"))
+    assert np.array_equal(read_time_history(tmp_path / "fmus")["K"], read_time_history(tmp_path / "in_process")["K"])
