@@ -201,7 +201,6 @@ class InterfaceQuasiNewton:
         if not (np.isfinite(filter_eps) and 0.0 < filter_eps < 1.0):
             raise ValueError(f"IQN-ILS: filter_eps = {filter_eps!r} must lie in (0, 1)")
         self.lambda_init = float(lambda_init)
-        self.complement_factor = self.lambda_init
         self.reuse_steps = reuse_steps
         self.filter_eps = float(filter_eps)
         # Each stored step: (v columns, w columns), arrays m×12 with the oldest column first.
@@ -283,7 +282,7 @@ class InterfaceQuasiNewton:
             q, r = np.linalg.qr(v_kept)
             alpha = np.linalg.solve(r, -(q.T @ weighted_residual))
             unexplained = (weighted_residual + v_kept @ alpha) / self.weights
-            x_next = x_tilde + w_kept @ alpha - (1.0 - self.complement_factor) * unexplained
+            x_next = x_tilde + w_kept @ alpha - (1.0 - self.lambda_init) * unexplained
         step = self.weights * (x_next - x)
         norm_squared = float(weighted_residual @ weighted_residual)
         self.last_factor = float(step @ weighted_residual) / norm_squared if norm_squared > 0.0 else self.lambda_init
