@@ -1,7 +1,7 @@
 """Benchmark of the sub-iteration accelerators: constant relaxation, Aitken, IQN-ILS.
 
     python bench/bench_accelerators.py [--flapper-steps 200] [--paths in_process fmu]
-                                       [--no-sweep] [--fmu-dir build] [--json FILE]
+                                       [--sections 1 2 3] [--fmu-dir build] [--json FILE]
 
 1. K against the mass ratio μ = m_a/m on the added-mass model problem (50 steps each,
    λ_init = 0.5 for all three, k_max = 100: a capped step there is a diverging one).
@@ -9,7 +9,7 @@
    (models/default_flapper.toml) with Aitken and IQN-ILS: mean/max K, capped steps,
    wall time per coupled step, and how far apart the two trajectories are, in the
    D-weighted norm, against the coupling tolerance summed over the steps of both runs.
-3. Unless --no-sweep: IQN-ILS mean K against the reuse depth q and the filter
+3. IQN-ILS mean K against the reuse depth q and the filter
    threshold, on both vehicles (how the defaults were chosen).
 
 Each vehicle case runs in its own subprocess (pythonfmu FMUs can abort at process exit).
@@ -33,8 +33,8 @@ VEHICLE_SCENARIOS = {"light_glider": MODELS / "light_glider.toml", "flapper": MO
 MASS_RATIOS = (0.1, 0.3, 1.0, 3.0, 10.0, 20.0, 30.0, 100.0)
 
 
-def model_problem_row(mu: float, steps: int = 50) -> dict[str, tuple[float, int, int]]:
-    """accelerator -> (mean K, capped steps, steps done before a blow-up stopped the run)."""
+def model_problem_row(mu: float, steps: int = 50) -> dict[str, tuple[float, bool]]:
+    """accelerator -> (mean K, diverged: a capped step, or a non-finite residual)."""
     from flapcosim.conventions import make_state
     from flapcosim_runner.coupling import CouplingSettings
     from flapcosim_runner.model_problem import AddedMassAero, PointMassStructure
@@ -48,7 +48,9 @@ def model_problem_row(mu: float, steps: int = 50) -> dict[str, tuple[float, int,
             warnings.simplefilter("ignore")
             outcome = run_coupled(aero, structure, structure._x0, 0.01, steps,
                                   CouplingSettings(accelerator=kind, lambda_init=0.5, k_max=100))
-        row[kind] = (outcome.mean_iterations, outcome.capped_steps, outcome.steps_done)
+        # An overflowed iterate passes the test (inf <= inf), so look at the residuals too.
+        diverged = outcome.capped_steps > 0 or not all(np.isfinite(r.residual_norm) for r in outcome.records)
+        row[kind] = (outcome.mean_iterations, diverged)
     return row
 
 
@@ -124,7 +126,8 @@ def main() -> int:
     parser.add_argument("--flapper-steps", type=int, default=200)
     parser.add_argument("--glider-steps", type=int, default=50)
     parser.add_argument("--paths", nargs="+", default=["in_process"], choices=["in_process", "fmu"])
-    parser.add_argument("--no-sweep", action="store_true")
+    parser.add_argument("--sections", nargs="+", type=int, default=[1, 2, 3], choices=[1, 2, 3],
+                        help="which parts to run (default all)")
     parser.add_argument("--fmu-dir", default=str(ROOT / "build"))
     parser.add_argument("--json", help="also write the vehicle results (without trajectories) to this JSON file")
     parser.add_argument("--case", help=argparse.SUPPRESS)
@@ -138,14 +141,26 @@ def main() -> int:
         sys.stderr.flush()
         os._exit(0)  # the process may have loaded pythonfmu FMUs
 
+    if 1 in args.sections:
+        model_problem_table()
+    if 2 in args.sections:
+        vehicle_table(args, fmu_dir)
+    if 3 in args.sections:
+        sweep_table(args, fmu_dir)
+    return 0
+
+
+def model_problem_table() -> None:
     print("1. Added-mass model problem: mean K over 50 steps, lambda_init = 0.5, k_max = 100")
-    print("   ('diverges: c/s' = c capped steps out of the s done before the iterates overflowed)")
-    print(f"{'mu':>6} {'constant':>16} {'aitken':>16} {'iqn-ils':>16}")
+    print("   ('diverges': a step reached k_max, or the iterates overflowed)")
+    print(f"{'mu':>6} {'constant':>10} {'aitken':>10} {'iqn-ils':>10}")
     for mu in MASS_RATIOS:
         row = model_problem_row(mu)
-        cells = [f"{k:.2f}" if c == 0 else f"diverges: {c}/{s}" for k, c, s in row.values()]
-        print(f"{mu:>6g} " + " ".join(f"{cell:>16}" for cell in cells), flush=True)
+        cells = ["diverges" if diverged else f"{k:.2f}" for k, diverged in row.values()]
+        print(f"{mu:>6g} " + " ".join(f"{cell:>10}" for cell in cells), flush=True)
 
+
+def vehicle_table(args: argparse.Namespace, fmu_dir: str) -> None:
     print("\n2. Vehicles: Aitken against IQN-ILS (scenario settings)")
     print(f"{'vehicle':12} {'path':10} {'accelerator':11} {'steps':>5} {'mean K':>6} {'max K':>5} {'capped':>6} "
           f"{'step ms':>8} {'aero ms':>8} {'K ratio':>7} {'time ratio':>10} {'max |D dx|':>10} {'/ tol sum':>9}")
@@ -166,21 +181,22 @@ def main() -> int:
                       f"{1e3 * t['step']:>8.2f} {1e3 * t['aero']:>8.2f} {ratio:>7.3f} {time_ratio:>10.3f} {tail}"
                       + ("" if r["status"] == "ok" else f"  {r['status']}: {r['message']}"), flush=True)
 
-    if not args.no_sweep:
-        print("\n3. IQN-ILS mean K against the reuse depth q and the filter threshold (in process)")
-        sweep_steps = {"light_glider": args.glider_steps, "flapper": min(args.flapper_steps, 100)}
-        settings = [{"iqn_reuse_steps": q} for q in (0, 1, 2, 4, 8, 16)]
-        settings += [{"iqn_filter_eps": eps} for eps in (1e-1, 1e-3, 1e-4)]
-        print(f"{'setting':28} " + " ".join(f"{v + f' ({n})':>18}" for v, n in sweep_steps.items()))
-        for extra in settings:
-            cells = []
-            for vehicle, steps in sweep_steps.items():
-                r = case(vehicle, "iqn-ils", "in_process", steps, fmu_dir, extra)
-                cells.append("failed" if r is None else f"{r['mean_K']:.2f} K, {r['capped']} capped")
-            print(f"{json.dumps(extra):28} " + " ".join(f"{c:>18}" for c in cells), flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
-    return 0
+
+
+def sweep_table(args: argparse.Namespace, fmu_dir: str) -> None:
+    print("\n3. IQN-ILS mean K against the reuse depth q and the filter threshold (in process)")
+    sweep_steps = {"light_glider": args.glider_steps, "flapper": min(args.flapper_steps, 100)}
+    settings = [{"iqn_reuse_steps": q} for q in (0, 1, 2, 4, 8, 16)]
+    settings += [{"iqn_filter_eps": eps} for eps in (1e-1, 1e-3, 1e-4)]
+    print(f"{'setting':28} " + " ".join(f"{v + f' ({n})':>18}" for v, n in sweep_steps.items()))
+    for extra in settings:
+        cells = []
+        for vehicle, steps in sweep_steps.items():
+            r = case(vehicle, "iqn-ils", "in_process", steps, fmu_dir, extra)
+            cells.append("failed" if r is None else f"{r['mean_K']:.2f} K, {r['capped']} capped")
+        print(f"{json.dumps(extra):28} " + " ".join(f"{c:>18}" for c in cells), flush=True)
 
 
 if __name__ == "__main__":
