@@ -239,3 +239,19 @@ def test_light_glider_iqn_beats_aitken_and_agrees_with_it() -> None:
     weights = runs["aitken"].weights
     for a, b in zip(runs["aitken"].records, runs["iqn-ils"].records):
         assert np.linalg.norm(weights * (a.state - b.state)) < 1e-4 * np.linalg.norm(weights * (a.state - x0))
+
+
+@pytest.mark.parametrize("flag", [None, "aitken"])
+def test_command_line_accelerator_overrides_the_file(flag: str | None, tmp_path: Path) -> None:
+    import json
+
+    from flapcosim_runner.cli import main
+
+    out = tmp_path / "run"
+    args = ["run", str(MODELS / "light_glider.toml"), "--out", str(out), "--quiet", "--no-plots", "--duration", "0.12"]
+    assert main(args + (["--accelerator", flag] if flag else [])) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "ok" and summary["steps_done"] == 3 and summary["capped_steps"] == 0
+    assert summary["scenario"]["coupling"]["accelerator"] == (flag or "iqn-ils")
+    # The light glider's first steps: Aitken needs 15-21 updates, IQN-ILS at most 7.
+    assert (summary["max_K"] > 10) if flag == "aitken" else (summary["max_K"] <= 7)
