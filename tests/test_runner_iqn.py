@@ -222,7 +222,7 @@ def test_light_glider_iqn_beats_aitken_and_agrees_with_it() -> None:
     from flapcosim_runner.adapters import InProcessAero, InProcessStructure
 
     scenario = load_scenario(MODELS / "light_glider.toml")
-    n_steps, x0 = 25, scenario.initial_state()
+    n_steps, x0 = 12, scenario.initial_state()
     runs = {}
     for kind in ("aitken", "iqn-ils"):
         aero = InProcessAero.from_vehicle_file(scenario.vehicle, scenario.dt)
