@@ -99,7 +99,10 @@ def open_fmu(fmus, tmp_path):
 
     yield _open
     for driver in drivers:
-        driver.slave.terminate()
+        try:
+            driver.slave.terminate()
+        except FMICallException:  # strict FMUs refuse terminate where FMI 2.0 forbids it (failed init)
+            pass
         driver.slave.freeInstance()
 
 

@@ -41,6 +41,11 @@ def fmi2_header_dir() -> Path:
     return path
 
 
+def make_world_readable(path: Path) -> None:
+    """An FMU is a file to hand to others: rw-r--r--, whatever the builder's umask or temp files gave."""
+    path.chmod(0o644)
+
+
 def build_python_fmu(model_identifier: str, outdir: Path) -> Path:
     from pythonfmu.builder import FmuBuilder
 
@@ -60,6 +65,7 @@ def build_python_fmu(model_identifier: str, outdir: Path) -> Path:
     except BaseException:
         dest.unlink(missing_ok=True)  # no FMU rather than one that reports errors as Discard
         raise
+    make_world_readable(dest)
     return dest
 
 
@@ -73,9 +79,11 @@ def build_c_fmu(outdir: Path, cc: str | None = None) -> Path:
         lib = Path(tmp) / f"{C_MODEL_IDENTIFIER}.so"
         cmd = [
             cc or os.environ.get("CC", "gcc"),
-            "-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wextra",
+            "-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pthread",
             # No fused multiply-add: the results must not depend on the build machine's CPU flags.
             "-ffp-contract=off",
+            # Only the fmi2* functions are exported: helpers never clash with another library's.
+            "-fvisibility=hidden",
             f"-DFLAPCOSIM_GUID=\"{guid}\"",
             f"-I{fmi2_header_dir()}", f"-I{C_SOURCE_DIR}",
             *map(str, sources), "-o", str(lib), "-lm",
@@ -88,6 +96,7 @@ def build_c_fmu(outdir: Path, cc: str | None = None) -> Path:
             fmu.write(lib, f"binaries/linux64/{C_MODEL_IDENTIFIER}.so")
             for src in [*sources, *C_SOURCE_DIR.glob("*.h")]:
                 fmu.write(src, f"sources/{src.name}")
+    make_world_readable(dest)
     return dest
 
 

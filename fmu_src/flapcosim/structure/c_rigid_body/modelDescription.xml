@@ -5,6 +5,7 @@
 		<Category name="logStatusError" description="Log messages with fmi2Error status."/>
 		<Category name="logAll" description="Log all messages."/>
 	</LogCategories>
+	<DefaultExperiment startTime="0" stopTime="1" stepSize="0.01"/>
 	<ModelVariables>
 		<ScalarVariable name="load.F[1]" valueReference="0" causality="input">
 			<Real start="0"/>

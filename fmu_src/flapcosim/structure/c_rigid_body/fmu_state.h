@@ -1,0 +1,78 @@
+/* FMU states of the C rigid body: what a state holds, the per-instance table of live
+ * state handles, and the versioned, checksummed byte format of a serialized state.
+ *
+ * A state handle given to the importer is an opaque number, never a pointer: it is
+ * looked up in the table of the instance it is given to, so a freed, foreign, stale or
+ * made-up handle is simply "not found" and nothing is ever dereferenced through it.
+ */
+#ifndef FLAPCOSIM_FMU_STATE_H
+#define FLAPCOSIM_FMU_STATE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "rigid_body_dynamics.h"
+
+/* The parameters a state belongs to: a state is only ever restored into an instance
+ * whose parameters have exactly these values (the identity check). */
+typedef struct {
+    double mass;
+    double inertia6[6]; /* xx, yy, zz, xy, xz, yz */
+    double dt;
+    int substeps;
+} ModelParameters;
+
+/* Everything a rollback restores. */
+typedef struct {
+    double time;
+    RbState body;
+    double load[6];
+    double out[12];
+} Dynamic;
+
+/* Which part of the life cycle a state was taken in; a state is only set in the same part. */
+enum StateStage { STAGE_BEFORE_INIT = 1, STAGE_INITIALIZED = 2 };
+
+typedef struct {
+    uint64_t handle;
+    enum StateStage stage;
+    ModelParameters params;
+    Dynamic dyn;
+} Snapshot;
+
+typedef struct {
+    Snapshot *items;
+    size_t count, capacity;
+    uint64_t handle_prefix; /* the instance's own upper bits of every handle it hands out */
+    uint64_t next_serial;
+} StateTable;
+
+/* --- the table ----------------------------------------------------------------------- */
+/* An empty table whose handles start with this instance number (unique per library copy). */
+void state_table_init(StateTable *table, uint64_t instance_number);
+/* The live snapshot with this handle, or NULL. The handle is only compared, never followed. */
+Snapshot *state_table_find(StateTable *table, const void *handle);
+/* A new entry with a fresh, never reused handle (NULL when out of memory). */
+Snapshot *state_table_add(StateTable *table);
+/* Removes the entry with this handle; 0 when done, -1 when it is not in the table. */
+int state_table_remove(StateTable *table, const void *handle);
+void state_table_clear(StateTable *table);
+void *state_handle_value(const Snapshot *s);
+
+/* --- the byte format --------------------------------------------------------------------- */
+#define STATE_BYTES_SIZE 424u
+#define STATE_BYTES_VERSION 1u
+
+/* Writes exactly STATE_BYTES_SIZE bytes. */
+void state_bytes_encode(const Snapshot *s, const char *model_identifier, const char *guid,
+                        unsigned char out[STATE_BYTES_SIZE]);
+/* Decodes and validates bytes (magic, version, length, checksum, model identifier, guid,
+ * stage, plausibility of the body state); on success fills stage, params and dyn of *out
+ * and returns 0. Otherwise writes why into msg and returns -1; *out is not touched. */
+int state_bytes_decode(const unsigned char *bytes, size_t size, const char *model_identifier, const char *guid,
+                       Snapshot *out, char *msg, size_t msg_size);
+
+/* 0 when the values are equal; otherwise describes the first difference in msg. */
+int parameters_compare(const ModelParameters *state, const ModelParameters *instance, char *msg, size_t msg_size);
+
+#endif
