@@ -117,6 +117,11 @@ def test_fmu_validates(fmus, model_id):
     assert validate_fmu(str(fmus[model_id])) == []
 
 
+def test_fmu_files_are_world_readable(fmus):
+    for path in fmus.values():
+        assert path.stat().st_mode & 0o777 == 0o644, f"{path.name}: mode {oct(path.stat().st_mode & 0o777)}"
+
+
 def test_same_variables_and_value_references(fmus):
     layouts = {}
     for model_id in MODEL_IDS:

@@ -69,7 +69,9 @@ def build_python_fmu(model_identifier: str, outdir: Path) -> Path:
     return dest
 
 
-def build_c_fmu(outdir: Path, cc: str | None = None) -> Path:
+def build_c_fmu(outdir: Path, cc: str | None = None, extra_flags: tuple[str, ...] = ()) -> Path:
+    """Compile the C rigid body and zip it; `extra_flags` go to gcc (e.g. the tests' sanitizers)."""
+    outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     description = C_SOURCE_DIR / "modelDescription.xml"
     guid = ET.parse(description).getroot().attrib["guid"]
@@ -86,7 +88,7 @@ def build_c_fmu(outdir: Path, cc: str | None = None) -> Path:
             "-fvisibility=hidden",
             f"-DFLAPCOSIM_GUID=\"{guid}\"",
             f"-I{fmi2_header_dir()}", f"-I{C_SOURCE_DIR}",
-            *map(str, sources), "-o", str(lib), "-lm",
+            *extra_flags, *map(str, sources), "-o", str(lib), "-lm",
         ]
         result = subprocess.run(cmd, capture_output=True, text=True)
         if result.returncode != 0:
