@@ -99,7 +99,10 @@ def open_fmu(fmus, tmp_path):
 
     yield _open
     for driver in drivers:
-        driver.slave.terminate()
+        try:
+            driver.slave.terminate()
+        except FMICallException:  # strict FMUs refuse terminate where FMI 2.0 forbids it (failed init)
+            pass
         driver.slave.freeInstance()
 
 
@@ -112,6 +115,11 @@ def trial_wrenches(n_steps: int, n_trials: int, seed: int = 7) -> np.ndarray:
 @pytest.mark.parametrize("model_id", MODEL_IDS)
 def test_fmu_validates(fmus, model_id):
     assert validate_fmu(str(fmus[model_id])) == []
+
+
+def test_fmu_files_are_world_readable(fmus):
+    for path in fmus.values():
+        assert path.stat().st_mode & 0o777 == 0o644, f"{path.name}: mode {oct(path.stat().st_mode & 0o777)}"
 
 
 def test_same_variables_and_value_references(fmus):
