@@ -158,3 +158,34 @@ def omega_body_from_earth(omega_earth: np.ndarray, r_earth_from_body: np.ndarray
 
 def omega_earth_from_body(omega_body: np.ndarray, r_earth_from_body: np.ndarray) -> np.ndarray:
     return np.asarray(r_earth_from_body) @ np.asarray(omega_body, dtype=float)
+
+
+def wind_axes(velocity_air_body: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+    """Wind axes of the CG's velocity through the air, given in body axes.
+
+    Returns (body_from_wind, airspeed, alpha, beta): the columns of body_from_wind are
+    x_w (along the velocity through the air), y_w, z_w (in the symmetry plane, down)
+    in body axes; alpha = atan2(w, u), beta = asin(v / V) [rad]. At zero airspeed the
+    wind axes are the body axes and both angles are zero.
+    """
+    velocity = np.asarray(velocity_air_body, dtype=float)
+    speed = float(np.linalg.norm(velocity))
+    if speed < 1e-12:
+        return np.eye(3), 0.0, 0.0, 0.0
+    u, v, w = velocity
+    alpha = math.atan2(w, u)
+    beta = math.asin(max(-1.0, min(1.0, v / speed)))
+    ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
+    x_w = np.array([ca * cb, sb, sa * cb])
+    z_w = np.array([-sa, 0.0, ca])
+    y_w = np.cross(z_w, x_w)
+    return np.stack([x_w, y_w, z_w], axis=1), speed, alpha, beta
+
+
+def flight_path_angle(velocity_earth: np.ndarray) -> float:
+    """Inertial flight-path angle gamma [rad] of an Earth-axes velocity (z down): + climbing."""
+    v = np.asarray(velocity_earth, dtype=float)
+    horizontal = math.hypot(v[0], v[1])
+    if horizontal == 0.0 and v[2] == 0.0:
+        return 0.0
+    return math.atan2(-v[2], horizontal)

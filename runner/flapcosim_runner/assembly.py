@@ -20,7 +20,7 @@ DEFAULT_FMU_NAMES = {
     "c_fmu": "flapcosim_c_rigid_body.fmu",
     "gimbal_fmu": "flapcosim_gimbal_rig.fmu",
 }
-REPOSITORY_ROOT = Path(__file__).resolve().parents[1]
+REPOSITORY_ROOT = Path(__file__).resolve().parents[2]  # runner/flapcosim_runner/ -> the repository
 
 
 def fmu_search_dirs(scenario: Scenario | None = None) -> list[Path]:

@@ -1,9 +1,15 @@
-"""The `flapcosim` command: run a scenario, re-plot a results folder.
+"""The `flapcosim` command: run a scenario, re-plot a results folder, animate it.
 
-    flapcosim run [SCENARIO] [--out DIR] [--quiet] [--structure KIND_OR_PATH]
+    flapcosim run [SCENARIO_OR_NAME] [--out DIR] [--force] [--quiet] [--structure KIND_OR_PATH]
                   [--aero fmu|in_process] [--mode strong|loose] [--aero-fmu PATH]
-                  [--fmu-dir DIR] [--duration S] [--no-plots] [--log-level LEVEL]
+                  [--fmu-dir DIR] [--duration S] [--no-plots] [--wake-every N] [--log-level LEVEL]
     flapcosim plot RESULTS_DIR
+    flapcosim animate RESULTS_DIR [--output FILE] [--every N] [--fps F]
+    flapcosim --version
+
+Every input (scenario, vehicle, FMUs) is checked before anything is written; an input
+error exits 2 and creates nothing. A run into a folder that holds results writes into
+FOLDER-2, FOLDER-3, ... instead, unless --force.
 
 After a run that loaded FMUs the process ends with os._exit(status), once every file
 is flushed and closed: pythonfmu's export library can abort during normal
@@ -23,9 +29,12 @@ from pathlib import Path
 from typing import Sequence
 
 from .assembly import FMU_DIR_ENV, REPOSITORY_ROOT, Assembly, assemble
+from .components import ComponentError
 from .coupling import SubIterationCapWarning
+from .flight_data import FlightQuantities
 from .progress import ProgressBar
-from .results import ResultsWriter, StepStatistics, write_summary
+from .results import ResultsWriter, StepStatistics, choose_run_folder, write_summary
+from .run_inputs import find_scenario, quiet_third_party, validate_inputs
 from .scenario import Scenario, ScenarioError, load_scenario
 from .simulation import run_coupled
 
@@ -45,11 +54,16 @@ def default_scenario_path() -> Path:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flapcosim", description="Strongly coupled UVLM + rigid-body free-flight co-simulation")
+    parser.add_argument("--version", action="version", version=f"flapcosim {_version()}")
     commands = parser.add_subparsers(dest="command", required=True)
 
     run = commands.add_parser("run", help="run a scenario file (default: models/default_flapper.toml)")
-    run.add_argument("scenario", nargs="?", help="scenario TOML file")
+    run.add_argument("scenario", nargs="?", help="scenario TOML file, or a shipped scenario's name (models/NAME.toml)")
     run.add_argument("--out", help="results folder (default: the scenario's output, else results/<name>)")
+    run.add_argument("--force", action="store_true",
+                     help="replace the results already in the folder (default: write into FOLDER-2, FOLDER-3, ...)")
+    run.add_argument("--wake-every", type=_positive_int, default=0, metavar="N",
+                     help="write the lattice and the wake as VTK files every N steps (vtk/*.vtu, *.pvd)")
     run.add_argument("--quiet", action="store_true", help="no progress bar, no final report")
     run.add_argument("--structure", help="mujoco | mujoco_fmu | c_fmu | gimbal_fmu | path/to/structural.fmu")
     run.add_argument("--aero", choices=("fmu", "in_process"), help="aerodynamics as the FMU or in process")
@@ -63,7 +77,32 @@ def build_parser() -> argparse.ArgumentParser:
 
     plot = commands.add_parser("plot", help="(re)draw the PNG plots of a results folder")
     plot.add_argument("results_dir")
+
+    animate = commands.add_parser("animate", help="an animation of the vehicle and its wake from a results folder")
+    animate.add_argument("results_dir")
+    animate.add_argument("--output", help="animation file, .gif (default RESULTS_DIR/animation.gif) or .mp4")
+    animate.add_argument("--every", type=_positive_int, help="one frame every N steps (default: about 60 frames)")
+    animate.add_argument("--fps", type=float, default=12.0, help="frames per second (default 12)")
     return parser
+
+
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("flapcosim")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number >= 1")
+    return value
 
 
 def _apply_overrides(scenario: Scenario, args: argparse.Namespace) -> Scenario:
@@ -86,20 +125,37 @@ def _apply_overrides(scenario: Scenario, args: argparse.Namespace) -> Scenario:
     return scenario
 
 
-def execute(scenario: Scenario, quiet: bool = False, plots: bool = True, stream=None) -> tuple[int, bool]:
-    """Run a scenario end to end, writing results; returns (exit status, whether FMUs were loaded)."""
+def execute(scenario: Scenario, quiet: bool = False, plots: bool = True, stream=None, force: bool = False,
+            wake_every: int = 0, vehicle=None) -> tuple[int, bool]:
+    """Run a scenario end to end, writing results; returns (exit status, whether FMUs were loaded).
+
+    Nothing is written before the run's first snapshot; `force` replaces the results
+    already in the folder, else a folder holding results is left alone (FOLDER-2, ...).
+    """
+    from flapcosim.aerodynamics.vehicle import load_vehicle
+
     stream = stream if stream is not None else sys.stderr
-    out_dir = scenario.output_dir()
-    try:
-        writer = ResultsWriter(out_dir)
-    except OSError as exc:
-        stream.write(f"error: cannot write results to {out_dir}: {exc}\n")
+    out_dir = choose_run_folder(scenario.output_dir(), force)
+    problem = _unwritable(out_dir)
+    if problem:
+        stream.write(f"error: cannot write results to {out_dir}: {problem}\n")
         return EXIT_ERROR, False
+    vehicle = vehicle if vehicle is not None else load_vehicle(scenario.vehicle)
+    writer = ResultsWriter(out_dir, FlightQuantities(vehicle), replace_previous=force)
+    try:
+        assembly = assemble(scenario)
+    except (ScenarioError, ComponentError) as exc:
+        stream.write(f"error: {exc}\n")
+        return EXIT_USAGE, False
+    except Exception as exc:
+        LOGGER.debug("setup error\n%s", traceback.format_exc())
+        stream.write(f"error: setting up the components failed: {type(exc).__name__}: {exc}\n")
+        return EXIT_ERROR, False
+    wake = _wake_recorder(out_dir, assembly, vehicle, scenario.dt, wake_every, picture=plots)
     statistics = StepStatistics()
     progress = ProgressBar(scenario.n_steps, stream=stream)
-    observers = [writer, statistics] if quiet else [writer, statistics, progress]
+    observers = [writer, statistics] + ([wake] if wake is not None else []) + ([] if quiet else [progress])
     status, message = "error", "the run did not start"
-    assembly: Assembly | None = None
     outcome = None
     started = time.perf_counter()
 
@@ -114,7 +170,6 @@ def execute(scenario: Scenario, quiet: bool = False, plots: bool = True, stream=
         with warnings.catch_warnings():
             warnings.simplefilter("always", SubIterationCapWarning)
             warnings.showwarning = show_warning
-            assembly = assemble(scenario)
             outcome = run_coupled(
                 assembly.aero, assembly.structure, scenario.initial_state(), scenario.dt, scenario.n_steps,
                 scenario.coupling, observers=observers, keep_records=False,
@@ -134,7 +189,9 @@ def execute(scenario: Scenario, quiet: bool = False, plots: bool = True, stream=
             "status": status,
             "message": message,
             "scenario": scenario.describe(),
-            "components": assembly.describe() if assembly is not None else None,
+            "vehicle_sha256": _digest(scenario.vehicle),
+            "flight": writer.flight_summary(),
+            "components": assembly.describe(),
             "steps_requested": scenario.n_steps,
             "steps_done": statistics.steps,
             "wall_time_s": time.perf_counter() - started,
@@ -142,7 +199,8 @@ def execute(scenario: Scenario, quiet: bool = False, plots: bool = True, stream=
             "D_weights": outcome.weights if outcome is not None else None,
             **statistics.as_dict(),
         }
-        write_summary(out_dir, payload)
+        if writer.started:  # a run that never reached its first snapshot leaves no folder
+            write_summary(out_dir, payload)
     if plots and writer.rows > 1:
         try:
             from .plots import plot_results
@@ -150,7 +208,11 @@ def execute(scenario: Scenario, quiet: bool = False, plots: bool = True, stream=
             plot_results(out_dir)
         except Exception as exc:  # a plotting failure must not turn a good run into an error
             stream.write(f"warning: plotting failed: {exc}\n")
-    if not quiet or status != "ok":
+    if wake is not None and writer.rows > 1:
+        _finish_wake(wake, out_dir, plots, stream)
+    if not writer.started:
+        stream.write(f"error: {message}\n(nothing was written)\n")
+    elif not quiet or status != "ok":
         summary = statistics.as_dict()
         mean_k = "n/a" if summary["mean_K"] is None else f"{summary['mean_K']:.2f}"
         stream.write(
@@ -161,20 +223,87 @@ def execute(scenario: Scenario, quiet: bool = False, plots: bool = True, stream=
             stream.write(f"{message}\n")
     stream.flush()
     code = {"ok": EXIT_OK, "interrupted": EXIT_INTERRUPTED}.get(status, EXIT_ERROR)
-    return code, assembly is not None and assembly.loads_fmus
+    return code, assembly.loads_fmus
+
+
+def _unwritable(out_dir: Path) -> str | None:
+    """Why results cannot go to out_dir (checked without creating anything), or None."""
+    folder = out_dir.resolve()
+    while not folder.exists():
+        folder = folder.parent
+    if not folder.is_dir():
+        return f"{folder} is not a folder"
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return f"{folder} is not writable"
+    return None
+
+
+def _digest(path: Path) -> str | None:
+    from .animate import file_digest
+
+    try:
+        return file_digest(path)
+    except OSError:
+        return None
+
+
+def _wake_recorder(out_dir: Path, assembly: Assembly, vehicle, dt: float, every: int, picture: bool):
+    """The observer that writes VTK frames and keeps the final wake (None: neither asked for)."""
+    if every <= 0 and not picture:
+        return None
+    from .adapters import InProcessAero
+    from .wake_output import WakeRecorder
+
+    aero = assembly.aero
+    if isinstance(aero, InProcessAero):
+        return WakeRecorder(out_dir, aero.model, every, snapshot_of=lambda: aero.snapshot)
+    # The aero FMU's ports carry loads, not the wake: rebuild it in process from the states.
+    from flapcosim.aerodynamics.solver import build_aero_model
+
+    LOGGER.info("the aerodynamics runs as an FMU: the wake for VTK/PNG output is rebuilt in process from the states")
+    return WakeRecorder(out_dir, build_aero_model(vehicle, dt), every)
+
+
+def _finish_wake(wake, out_dir: Path, picture: bool, stream) -> None:
+    from .wake_output import WAKE_PNG, plot_wake_3d
+
+    try:
+        frame = wake.finish()
+        if picture and frame is not None:
+            import numpy as np
+
+            plot_wake_3d(out_dir / WAKE_PNG, frame, np.array(wake.trajectory))
+    except Exception as exc:  # like the plots: the run's results stand
+        stream.write(f"warning: wake output failed: {exc}\n")
 
 
 def _run_command(args: argparse.Namespace) -> tuple[int, bool]:
     logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    quiet_third_party()
     if args.fmu_dir:
         os.environ[FMU_DIR_ENV] = str(Path(args.fmu_dir).resolve())
     try:
-        path = Path(args.scenario) if args.scenario else default_scenario_path()
+        path = find_scenario(args.scenario) if args.scenario else default_scenario_path()
         scenario = _apply_overrides(load_scenario(path), args)
+        vehicle = validate_inputs(scenario)
     except ScenarioError as exc:
         sys.stderr.write(f"error: {exc}\n")
         return EXIT_USAGE, False
-    return execute(scenario, quiet=args.quiet, plots=not args.no_plots)
+    return execute(scenario, quiet=args.quiet, plots=not args.no_plots, force=args.force,
+                   wake_every=args.wake_every, vehicle=vehicle)
+
+
+def _animate_command(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    quiet_third_party()
+    from .animate import AnimationError, make_animation
+
+    try:
+        print(make_animation(args.results_dir, output=args.output, every=args.every, fps=args.fps))
+    except (AnimationError, FileNotFoundError) as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return EXIT_USAGE
+    return EXIT_OK
 
 
 def _plot_command(args: argparse.Namespace) -> int:
@@ -194,6 +323,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "plot":
         return _plot_command(args)
+    if args.command == "animate":
+        return _animate_command(args)
     code, loaded_fmus = _run_command(args)
     if loaded_fmus and argv is None:
         # Files are closed and streams flushed: skip interpreter teardown on purpose.

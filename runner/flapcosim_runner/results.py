@@ -2,9 +2,13 @@
 
     time_history.csv   one row per snapshot (row 0 is t0): time, the 12 state components,
                        the 6 official load components, K, trials, final |D r|, load
-                       mismatch, capped flag, wall times
+                       mismatch, capped flag, wall times, then the flight quantities
+                       (airspeed, α, β, γ, CL..Cn, each wing's flap/pitch/sweep; flight_data)
     iterations.csv     one row per sub-iteration: step, k, |D r^(k)|, λ^(k)
     summary.json       settings, versions, counts, timings, status ok/interrupted/error
+
+Nothing is created before the run's first snapshot (`on_start`): a run that fails while
+setting up leaves no folder behind and never touches an earlier run's files.
 """
 from __future__ import annotations
 
@@ -21,6 +25,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from .coupling import StepRecord
+from .flight_data import AXES_NOTE, FlightQuantities
 
 TIME_HISTORY = "time_history.csv"
 ITERATIONS = "iterations.csv"
@@ -40,7 +45,41 @@ STEP_COLUMNS = (
 HEADER = ("step", "t_s", *STATE_COLUMNS, *LOAD_COLUMNS, *STEP_COLUMNS)
 ITERATION_HEADER = ("step", "k", "residual_norm", "lambda")
 
-PACKAGES = ("flapcosim", "numpy", "numba", "mujoco", "fmpy", "pythonfmu", "matplotlib")
+PACKAGES = ("flapcosim", "numpy", "numba", "mujoco", "fmpy", "pythonfmu", "matplotlib", "meshio", "imageio")
+# What a run writes into its folder: what `--force` clears before a new run writes there.
+RESULT_FILES = (TIME_HISTORY, ITERATIONS, SUMMARY, "trajectory.png", "attitude.png", "velocity.png", "loads.png",
+                "coefficients.png", "iterations.png", "convergence.png", "wake_3d.png", "animation.gif")
+RESULT_FOLDERS = ("vtk",)
+
+
+def holds_results(folder: Path) -> bool:
+    return any((folder / name).exists() for name in (TIME_HISTORY, SUMMARY))
+
+
+def choose_run_folder(requested: str | Path, force: bool = False) -> Path:
+    """The folder a new run writes into, never losing an earlier run's results.
+
+    `requested` itself when it holds no results (or `force`: the new run replaces them);
+    otherwise the first of requested-2, requested-3, ... that holds none.
+    """
+    requested = Path(requested)
+    if force or not holds_results(requested):
+        return requested
+    number = 2
+    while holds_results(requested.with_name(f"{requested.name}-{number}")):
+        number += 1
+    return requested.with_name(f"{requested.name}-{number}")
+
+
+def clear_results(folder: Path) -> None:
+    """Remove what an earlier run wrote into `folder` (only the files a run writes)."""
+    import shutil
+
+    for name in RESULT_FILES:
+        (folder / name).unlink(missing_ok=True)
+    for name in RESULT_FOLDERS:
+        if (folder / name).is_dir():
+            shutil.rmtree(folder / name)
 
 
 def package_versions() -> dict[str, str]:
@@ -58,28 +97,58 @@ def _number(value: float) -> str:
 
 
 class ResultsWriter:
-    """An observer of the run loop that writes each step as it arrives."""
+    """An observer of the run loop that writes each step as it arrives.
 
-    def __init__(self, out_dir: str | Path) -> None:
+    The folder and its files are created at the first snapshot (`on_start`), so a run
+    that fails during setup writes nothing. `flight` adds the derived flight columns;
+    `replace_previous` clears an earlier run's files from the folder first (`--force`).
+    """
+
+    def __init__(self, out_dir: str | Path, flight: FlightQuantities | None = None, replace_previous: bool = False) -> None:
         self.out_dir = Path(out_dir)
+        self.flight = flight
+        self.replace_previous = replace_previous
+        self.header = HEADER + (flight.columns if flight is not None else ())
+        self._history: TextIO | None = None
+        self._iterations: TextIO | None = None
+        self.rows = 0
+        self.first_flight: dict[str, float] | None = None
+        self.last_flight: dict[str, float] | None = None
+
+    @property
+    def started(self) -> bool:
+        return self._history is not None
+
+    def _open(self) -> None:
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        self._history: TextIO = (self.out_dir / TIME_HISTORY).open("w", newline="")
-        self._iterations: TextIO = (self.out_dir / ITERATIONS).open("w", newline="")
+        if self.replace_previous:
+            clear_results(self.out_dir)
+        self._history = (self.out_dir / TIME_HISTORY).open("w", newline="")
+        self._iterations = (self.out_dir / ITERATIONS).open("w", newline="")
         self._history_csv = csv.writer(self._history)
         self._iterations_csv = csv.writer(self._iterations)
-        self._history_csv.writerow(HEADER)
+        self._history_csv.writerow(self.header)
         self._iterations_csv.writerow(ITERATION_HEADER)
-        self._flush()
-        self.rows = 0
 
     def _flush(self) -> None:
         self._history.flush()
         self._iterations.flush()
 
+    def _flight_cells(self, t: float, state: np.ndarray, load: np.ndarray) -> list[str]:
+        if self.flight is None:
+            return []
+        values = self.flight.values(t, state, load)
+        if self.first_flight is None:
+            self.first_flight = values
+        self.last_flight = values
+        return [_number(values[name]) for name in self.flight.columns]
+
     def on_start(self, t0: float, state: np.ndarray, load: np.ndarray) -> None:
+        self._open()
         nan = "nan"
         self._history_csv.writerow(
-            [0, _number(t0), *map(_number, state), *map(_number, load), 0, 0, nan, nan, 0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            [0, _number(t0), *map(_number, state), *map(_number, load), 0, 0, nan, nan, 0, 0.0, 0.0, 0.0, 0.0, 0.0,
+             *self._flight_cells(t0, state, load)]
         )
         self.rows += 1
         self._flush()
@@ -91,6 +160,7 @@ class ResultsWriter:
                 record.iterations, record.trials, _number(record.residual_norm), _number(record.load_mismatch),
                 int(record.capped), _number(record.time_aero_s), _number(record.time_structure_s),
                 _number(record.time_fmi_s), _number(record.time_master_s), _number(record.time_total_s),
+                *self._flight_cells(record.t, record.state, record.load),
             ]
         )
         for k, residual in enumerate(record.residual_history):
@@ -101,9 +171,20 @@ class ResultsWriter:
 
     def close(self) -> None:
         for handle in (self._history, self._iterations):
-            if not handle.closed:
+            if handle is not None and not handle.closed:
                 handle.flush()
                 handle.close()
+
+    def flight_summary(self) -> dict[str, Any] | None:
+        """The summary's `flight` block: reference quantities, axes, first and last snapshot."""
+        if self.flight is None:
+            return None
+        return {
+            "reference": self.flight.reference(),
+            "axes": AXES_NOTE,
+            "initial": self.first_flight,
+            "final": self.last_flight,
+        }
 
 
 class StepStatistics:

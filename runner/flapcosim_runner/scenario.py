@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from flapcosim.conventions import make_state
+from flapcosim.field_names import did_you_mean, shown, typo_of
 
 from .coupling import ACCELERATORS, MODES, CouplingSettings
 
@@ -168,7 +169,8 @@ class _Table:
         self.used.add(key)
         if key not in self.data:
             if default is ...:
-                raise ScenarioError(f"{self.where}: missing required field {self.field(key)}")
+                unread = [k for k in self.data if k not in self.used]
+                raise ScenarioError(f"{self.where}: missing required field {self.field(key)}{typo_of(key, unread)}")
             return default
         return self.data[key]
 
@@ -198,9 +200,11 @@ class _Table:
     def finish(self) -> None:
         unknown = sorted(set(self.data) - self.used)
         if unknown:
+            first = unknown[0]
             raise ScenarioError(
-                f"{self.where}: unknown field(s) {', '.join(self.field(k) for k in unknown)} "
-                f"(known: {', '.join(sorted(self.used))})"
+                f"{self.where}: unknown field {self.field(first)} = {shown(self.data[first])}{did_you_mean(first, self.used)}"
+                + (f" (and {len(unknown) - 1} more unknown: {', '.join(unknown[1:])})" if len(unknown) > 1 else "")
+                + f"; known: {', '.join(sorted(self.used))}"
             )
 
 
@@ -250,7 +254,10 @@ def parse_scenario(data: dict[str, Any], source: Path | None = None) -> Scenario
     known_sections = {"scenario", "initial", "coupling", "structure", "aerodynamics"}
     unknown = sorted(set(data) - known_sections)
     if unknown:
-        raise ScenarioError(f"{where}: unknown section(s) {', '.join(f'[{u}]' for u in unknown)} (known: {', '.join(sorted(known_sections))})")
+        raise ScenarioError(
+            f"{where}: unknown section [{unknown[0]}]{did_you_mean(unknown[0], known_sections)}; "
+            f"known: {', '.join(sorted(known_sections))}"
+        )
 
     top = _section(data, "scenario", where, required=True)
     name = top.string("name", source.stem if source else "scenario")

@@ -18,6 +18,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from flapcosim.field_names import did_you_mean, shown, typo_of
 
 class VehicleFileError(ValueError):
     """A vehicle file that cannot be used; the message names file, field and value."""
@@ -143,7 +144,7 @@ class _Fields:
         self.used.add(key)
         if key not in self.table:
             if default is ...:
-                raise self.error(key, "is missing")
+                raise self.error(key, "is missing" + typo_of(key, [k for k in self.table if k not in self.used]))
             return default
         return self.table[key]
 
@@ -207,7 +208,8 @@ class _Fields:
         unknown = sorted(set(self.table) - self.used)
         if unknown:
             raise VehicleFileError(
-                f"{self.source}: unknown field '{self.name(unknown[0])}' (known here: {', '.join(sorted(self.used))})"
+                f"{self.source}: unknown field '{self.name(unknown[0])}' = {shown(self.table[unknown[0]])}"
+                f"{did_you_mean(unknown[0], self.used)}; known here: {', '.join(sorted(self.used))}"
             )
 
 

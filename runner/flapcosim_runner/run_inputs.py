@@ -1,0 +1,119 @@
+"""Everything a run checks before it writes anything, and the process-wide quieting.
+
+- `find_scenario`: a path, or the name of a shipped scenario (models/NAME.toml);
+- `validate_inputs`: the vehicle file parsed, the time step checked against the mesh;
+- `quiet_third_party`: matplotlib, numba, PIL, fmpy stay at WARNING whatever the
+  runner's level; MuJoCo's warnings go to the `flapcosim_runner.mujoco` logger
+  (INFO) instead of stdout and MUJOCO_LOG.TXT in the working directory.
+"""
+from __future__ import annotations
+
+import logging
+import tomllib
+from pathlib import Path
+
+from flapcosim.aerodynamics.vehicle import VehicleFileError, VehicleModel, load_vehicle
+from flapcosim.field_names import nearest
+
+from .assembly import REPOSITORY_ROOT
+from .scenario import Scenario, ScenarioError
+
+LOGGER = logging.getLogger("flapcosim_runner")
+THIRD_PARTY_LOGGERS = ("matplotlib", "numba", "PIL", "fmpy", "asyncio", "urllib3", "h5py", "meshio", "imageio")
+# Warn when one step moves the vehicle through the air by more than this many panel
+# chords of the main wing (its mean chord / chordwise panels): the wake rows are then
+# much longer than the panels that shed them, and the lattice under-resolves the flow.
+PANEL_CHORDS_PER_STEP_LIMIT = 1.5
+
+
+def model_folders() -> list[Path]:
+    """Where shipped scenarios are looked up by name: ./models, then the repository's."""
+    folders: list[Path] = []
+    for folder in (Path.cwd() / "models", REPOSITORY_ROOT / "models"):
+        if folder.is_dir() and folder.resolve() not in folders:
+            folders.append(folder.resolve())
+    return folders
+
+
+def shipped_scenarios() -> dict[str, Path]:
+    """Scenario files (TOML with a [scenario] table) in the model folders, by name."""
+    found: dict[str, Path] = {}
+    for folder in model_folders():
+        for path in sorted(folder.glob("*.toml")):
+            try:
+                with path.open("rb") as handle:
+                    is_scenario = "scenario" in tomllib.load(handle)
+            except (OSError, tomllib.TOMLDecodeError):
+                continue
+            if is_scenario:
+                found.setdefault(path.stem, path)
+    return found
+
+
+def find_scenario(text: str) -> Path:
+    """A scenario file path, or a shipped scenario's name (`default_flapper`)."""
+    path = Path(text)
+    if path.is_file():
+        return path
+    shipped = shipped_scenarios()
+    name = path.name.removesuffix(".toml")
+    if path.parent == Path(".") and name in shipped:
+        return shipped[name]
+    hint = nearest(name, shipped)
+    listing = ", ".join(shipped) if shipped else "none found"
+    raise ScenarioError(
+        f"scenario {text!r}: no such file, nor a shipped scenario"
+        + (f" (did you mean {hint}?)" if hint else "")
+        + f"; shipped scenarios: {listing}"
+    )
+
+
+def validate_inputs(scenario: Scenario) -> VehicleModel:
+    """Parse the vehicle file (errors name file, field and value); warn about a coarse dt."""
+    try:
+        vehicle = load_vehicle(scenario.vehicle)
+    except VehicleFileError as exc:
+        raise ScenarioError(str(exc)) from None
+    message = coarse_step_warning(vehicle, scenario)
+    if message:
+        LOGGER.warning("%s", message)
+    return vehicle
+
+
+def panel_chord(vehicle: VehicleModel) -> float:
+    """The main wing's mean panel chord: its area-weighted mean chord / chordwise panels."""
+    wing = vehicle.wings[0]
+    chords = [s.chord for s in wing.sections]
+    widths = [abs(b.leading_edge[1] - a.leading_edge[1]) + abs(b.leading_edge[2] - a.leading_edge[2])
+              for a, b in zip(wing.sections, wing.sections[1:])]
+    total = sum(widths)
+    mean = sum(0.5 * (c0 + c1) * w for c0, c1, w in zip(chords, chords[1:], widths)) / total if total > 0 else chords[0]
+    return mean / wing.chordwise_panels
+
+
+def coarse_step_warning(vehicle: VehicleModel, scenario: Scenario) -> str | None:
+    """The warning for a dt that moves the vehicle more than the limit, else None."""
+    velocity = [v - w for v, w in zip(scenario.velocity, vehicle.wind_earth)]
+    speed = sum(c * c for c in velocity) ** 0.5
+    chord = panel_chord(vehicle)
+    travel = speed * scenario.dt
+    if chord > 0 and travel > PANEL_CHORDS_PER_STEP_LIMIT * chord:
+        return (
+            f"{scenario.source or 'scenario'}: dt = {scenario.dt!r} s moves the vehicle {travel:.3g} m through the air "
+            f"per step at the initial airspeed {speed:.3g} m/s, {travel / chord:.1f} panel chords of the main wing "
+            f"({chord:.3g} m); above {PANEL_CHORDS_PER_STEP_LIMIT} the wake is under-resolved: "
+            f"consider dt <= {PANEL_CHORDS_PER_STEP_LIMIT * chord / speed:.3g} s"
+        )
+    return None
+
+
+def quiet_third_party() -> None:
+    """Third-party loggers at WARNING; MuJoCo's warnings into logging, not stdout/MUJOCO_LOG.TXT."""
+    for name in THIRD_PARTY_LOGGERS:
+        logging.getLogger(name).setLevel(logging.WARNING)
+    import mujoco
+
+    mujoco_logger = logging.getLogger("flapcosim_runner.mujoco")
+    # MuJoCo calls this instead of printing and appending to MUJOCO_LOG.TXT; diverging
+    # steps are reported by the structure itself as a clear error.
+    mujoco.set_mju_user_warning(lambda text: mujoco_logger.info("MuJoCo: %s", text))
