@@ -103,7 +103,9 @@ def test_orientation_error_is_written_out_and_plots_work(tmp_path: Path) -> None
     data = read_time_history(tmp_path)
     np.testing.assert_array_equal(data["step"], [0, 1, 2, 3])
     written = plot_results(tmp_path)
-    assert sorted(p.name for p in written) == ["attitude.png", "iterations.png", "loads.png", "trajectory.png"]
+    # no vehicle, so no flight columns: every plot but the coefficients
+    assert sorted(p.name for p in written) == [
+        "attitude.png", "convergence.png", "iterations.png", "loads.png", "trajectory.png", "velocity.png"]
     assert all(p.stat().st_size > 1000 for p in written)
 
 

@@ -58,12 +58,14 @@ def test_good_scenario_parses_with_defaults(tmp_path: Path) -> None:
         ('vehicle = "{vehicle}"', 'vehicle = "nope.toml"', r"vehicle = 'nope.toml': no such file"),
         ("k_max = 7", "k_max = 7.5", r"\[coupling\] k_max: 7.5 must be an integer"),
         ("k_max = 7", 'mode = "medium"', r"\[coupling\] mode: 'medium' is not one of strong, loose"),
-        ("k_max = 7", "eps_rel2 = 1", r"unknown field\(s\) \[coupling\] eps_rel2"),
+        ("k_max = 7", "eps_rel2 = 1", r"unknown field \[coupling\] eps_rel2 = 1 \(did you mean eps_rel\?\)"),
         ("euler_deg = [0.0, 4.0, 90.0]", "euler_deg = [0.0, 4.0, 190.0]", r"\[initial\] euler_deg"),
         ("velocity = [7.0, 0.0, 0.5]", "velocity = [7.0, 0.0]", r"\[initial\] velocity: \[7.0, 0.0\] is not a list of 3"),
         ('kind = "mujoco"', 'kind = "rubber"', r"\[structure\] kind = 'rubber' is neither"),
         ('kind = "mujoco"', 'kind = "missing.fmu"', r"'missing.fmu': no such FMU file"),
-        ("[structure]", "[structur]", r"unknown section\(s\) \[structur\]"),
+        ("[structure]", "[structur]", r"unknown section \[structur\] \(did you mean structure\?\)"),
+        # a typo in a required key names the typo, not only the missing field
+        ("dt = 0.004", "dtt = 0.004", r"missing required field \[scenario\] dt; found 'dtt' \(did you mean dt\?\)"),
     ],
 )
 def test_bad_values_are_named(tmp_path: Path, old: str, new: str, expected: str) -> None:

@@ -18,10 +18,10 @@ def did_you_mean(key: str, candidates: Iterable[str]) -> str:
 
 
 def typo_of(missing: str, present: Iterable[str]) -> str:
-    """For a missing required key: "; found 'PRESENT': a typo for 'MISSING'?" when a
+    """For a missing required key: "; found 'PRESENT' (did you mean MISSING?)" when a
     present, unread key is close to it, or ''."""
     match = nearest(missing, present)
-    return f"; found {match!r}: a typo for {missing!r}?" if match else ""
+    return f"; found {match!r} (did you mean {missing}?)" if match else ""
 
 
 def shown(value: object, limit: int = 60) -> str:

@@ -15,7 +15,7 @@ import numpy as np
 from flapcosim import conventions
 
 from .results import SUMMARY, read_time_history
-from .wake_output import LatticeFrame, LatticeReplay, draw_frame, lattice_frame
+from .wake_output import LatticeFrame, LatticeReplay, draw_frame, follow_box, lattice_frame
 
 DEFAULT_FRAMES = 60
 
@@ -79,15 +79,12 @@ def make_animation(out_dir: str | Path, output: str | Path | None = None, every:
     ) or 1.0
     plt = pyplot()
     images = []
-    # a box that follows the CG: the vehicle ahead, a few spans of wake behind
-    box_low = np.array([-3.0 * span, -0.8 * span, -0.6 * span])
-    box_high = np.array([0.8 * span, 0.8 * span, 0.6 * span])
     for frame in frames:
-        centre = path[min(frame.n, len(path) - 1)] * np.array([1.0, 1.0, -1.0])
+        # a box that follows the vehicle: the wings ahead, about 1.5 spans of wake behind
         fig = plt.figure(figsize=(8, 5.5))
         ax = fig.add_subplot(projection="3d")
         n = min(frame.n, len(path) - 1)
-        draw_frame(ax, frame, trajectory=path[: n + 1], gamma_scale=gamma_scale, limits=(centre + box_low, centre + box_high))
+        draw_frame(ax, frame, trajectory=path[: n + 1], gamma_scale=gamma_scale, limits=follow_box(frame, span))
         ax.view_init(elev=22, azim=-125)
         ax.set_title(f"t = {frame.t:.3f} s, step {frame.n}, {frame.ring_count} wake rings")
         fig.tight_layout()

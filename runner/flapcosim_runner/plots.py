@@ -181,9 +181,11 @@ def plot_results(out_dir: str | Path) -> list[Path]:
     if has_flight:
         axes[1].plot(t, data["alpha_deg"], label="angle of attack α")
         axes[1].plot(t, data["beta_deg"], label="sideslip β")
+        axes[1].legend(fontsize=8)
         axes[2].plot(t, data["gamma_deg"], label="flight-path angle γ")
+    else:
+        axes[1].text(0.5, 0.5, "no flight columns in this time history", transform=axes[1].transAxes, ha="center")
     axes[1].set_ylabel("[deg]")
-    axes[1].legend(fontsize=8)
     axes[2].plot(t, np.degrees(data["theta_rad"]), ":", label="pitch θ")
     axes[2].set_ylabel("[deg]")
     axes[2].set_xlabel("t [s]")

@@ -270,6 +270,10 @@ def draw_frame(ax: Any, frame: LatticeFrame, trajectory: np.ndarray | None = Non
     ax.set_ylabel("y east [m]")
     ax.set_zlabel("altitude -z [m]")
     from matplotlib.cm import ScalarMappable
+    from matplotlib.ticker import MaxNLocator
+
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(MaxNLocator(4))
 
     return ScalarMappable(norm=norm, cmap=cmap)
 
@@ -290,18 +294,36 @@ def frame_limits(frame: LatticeFrame, trajectory: np.ndarray | None = None) -> t
     return centre - half, centre + half
 
 
-def plot_wake_3d(path: Path, frame: LatticeFrame, trajectory: np.ndarray | None = None, title: str = "") -> Path:
-    """A 3-D PNG of the vehicle and its wake (altitude up)."""
+def follow_box(frame: LatticeFrame, span: float) -> tuple[np.ndarray, np.ndarray]:
+    """A view box (altitude up) around the vehicle: the wings ahead, about 1.5 spans of wake behind."""
+    points = np.concatenate([g.reshape(-1, 3) for g in frame.panels]) * np.array([1.0, 1.0, -1.0])
+    centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    return centre + np.array([-1.6, -0.6, -0.3]) * span, centre + np.array([0.5, 0.6, 0.3]) * span
+
+
+def plot_wake_3d(path: Path, frame: LatticeFrame, trajectory: np.ndarray | None = None, title: str = "",
+                 span: float | None = None) -> Path:
+    """A 3-D PNG of the vehicle and its wake (altitude up): the whole wake, and a close-up
+    of the vehicle when the wake is much longer than the vehicle."""
     from .plots import pyplot
 
     plt = pyplot()
-    fig = plt.figure(figsize=(10, 6.5))
-    ax = fig.add_subplot(projection="3d")
+    panels = np.concatenate([g.reshape(-1, 3) for g in frame.panels])
+    span = span or float(np.ptp(panels[:, 1])) or 1.0
+    whole_low, whole_high = frame_limits(frame, trajectory)
+    close_up = float(np.max(whole_high - whole_low)) > 3.0 * span
+    fig = plt.figure(figsize=(14, 6) if close_up else (10, 6.5))
+    ax = fig.add_subplot(1, 2 if close_up else 1, 1, projection="3d")
     mappable = draw_frame(ax, frame, trajectory)
     ax.view_init(elev=22, azim=-125)
-    fig.colorbar(mappable, ax=ax, shrink=0.6, label="ring circulation Γ [m²/s]")
-    ax.set_title(title or f"vehicle and wake at t = {frame.t:.3f} s (step {frame.n}, {frame.ring_count} wake rings)")
-    fig.tight_layout()
+    ax.set_title("whole wake" if close_up else "")
+    if close_up:
+        near = fig.add_subplot(1, 2, 2, projection="3d")
+        draw_frame(near, frame, trajectory, limits=follow_box(frame, span))
+        near.view_init(elev=22, azim=-125)
+        near.set_title("close-up of the vehicle")
+    fig.colorbar(mappable, ax=fig.axes, shrink=0.6, label="ring circulation Γ [m²/s]")
+    fig.suptitle(title or f"vehicle and wake at t = {frame.t:.3f} s (step {frame.n}, {frame.ring_count} wake rings)")
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -4,7 +4,7 @@ Every error is a VehicleFileError naming the file, the field and the value.
 Geometry is given in body-style axes (x forward, y right, z down) relative to an
 arbitrary geometry origin; `mass.cg` places the CG in those axes, and the model
 works in body axes with the origin at the CG. The file format is documented in
-README.md ("Vehicle files").
+docs/files.md ("Vehicle files").
 """
 from __future__ import annotations
 
