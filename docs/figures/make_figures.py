@@ -57,7 +57,7 @@ def impulsive_start(path: Path) -> None:
     ax.set_xlabel("chords travelled U t / c")
     ax.set_ylabel("CL")
     ax.set_ylim(0.0, 0.6)
-    ax.set_title("impulsive start, α = 5°, U Δt / c = 1/16 (first step off scale)")
+    ax.set_title("impulsive start, α = 5°, U Δt / c = 1/16 (the impulse at t0 not shown)")
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()

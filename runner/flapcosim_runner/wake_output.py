@@ -312,7 +312,7 @@ def plot_wake_3d(path: Path, frame: LatticeFrame, trajectory: np.ndarray | None 
     span = span or float(np.ptp(panels[:, 1])) or 1.0
     whole_low, whole_high = frame_limits(frame, trajectory)
     close_up = float(np.max(whole_high - whole_low)) > 3.0 * span
-    fig = plt.figure(figsize=(14, 6) if close_up else (10, 6.5))
+    fig = plt.figure(figsize=(15, 5.6) if close_up else (10, 6.5))
     ax = fig.add_subplot(1, 2 if close_up else 1, 1, projection="3d")
     mappable = draw_frame(ax, frame, trajectory)
     ax.view_init(elev=22, azim=-125)
@@ -322,6 +322,8 @@ def plot_wake_3d(path: Path, frame: LatticeFrame, trajectory: np.ndarray | None 
         draw_frame(near, frame, trajectory, limits=follow_box(frame, span))
         near.view_init(elev=22, azim=-125)
         near.set_title("close-up of the vehicle")
+    if close_up:
+        fig.subplots_adjust(left=0.05, right=0.9, bottom=0.02, top=0.9, wspace=0.12)
     fig.colorbar(mappable, ax=fig.axes, shrink=0.6, label="ring circulation Γ [m²/s]")
     fig.suptitle(title or f"vehicle and wake at t = {frame.t:.3f} s (step {frame.n}, {frame.ring_count} wake rings)")
     fig.savefig(path, dpi=110)
