@@ -256,3 +256,16 @@ def test_coarse_time_step_warning_threshold(scenario_file: Path, caplog: pytest.
     assert coarse_step_warning(vehicle, replace(scenario, dt=0.99 * limit_dt)) is None
     message = coarse_step_warning(vehicle, replace(scenario, dt=0.1))
     assert message and "22.9 panel chords" in message and f"dt <= {limit_dt:.3g} s" in message
+
+
+def test_bad_fmu_exits_2_and_keeps_the_earlier_run(scenario_file: Path, tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture) -> None:
+    broken = tmp_path / "broken.fmu"
+    broken.write_bytes(b"not a zip archive")
+    out = tmp_path / "earlier"
+    out.mkdir()
+    (out / "time_history.csv").write_text("step,t_s\n0,0.0\n")
+    assert main(["run", str(scenario_file), "--out", str(out), "--aero-fmu", str(broken)]) == 2
+    assert "not a readable FMU" in capsys.readouterr().err
+    assert (out / "time_history.csv").read_text() == "step,t_s\n0,0.0\n"
+    assert not (tmp_path / "earlier-2").exists()
