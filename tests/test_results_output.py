@@ -3,7 +3,6 @@ and the guarantees around them (inputs checked first, earlier results kept, clea
 from __future__ import annotations
 
 import json
-import logging
 import math
 import subprocess
 import sys
@@ -14,7 +13,7 @@ import pytest
 
 from flapcosim.aerodynamics import solver
 from flapcosim.aerodynamics.vehicle import load_vehicle
-from flapcosim.conventions import STANDARD_GRAVITY, make_state
+from flapcosim.conventions import make_state
 from flapcosim_runner.adapters import InProcessAero, InProcessStructure
 from flapcosim_runner.cli import main
 from flapcosim_runner.coupling import CouplingSettings
@@ -24,7 +23,7 @@ from flapcosim_runner.results import read_time_history
 from flapcosim_runner.run_inputs import PANEL_CHORDS_PER_STEP_LIMIT, coarse_step_warning, panel_chord
 from flapcosim_runner.scenario import load_scenario
 from flapcosim_runner.simulation import run_coupled
-from flapcosim_runner.wake_output import LatticeReplay, WakeRecorder, lattice_frame
+from flapcosim_runner.wake_output import WakeRecorder
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 FLAPCOSIM = [sys.executable, "-c", "import sys; from flapcosim_runner.cli import main; sys.exit(main())"]

@@ -250,8 +250,11 @@ def plot_results(out_dir: str | Path) -> list[Path]:
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     steps = data["step"][1:]
     if mode == "loose":
-        for ax in axes:
-            ax.text(0.5, 0.5, loose_text, transform=ax.transAxes, ha="center", va="center", fontsize=10)
+        axes[0].step(steps, data["K"][1:], where="mid")
+        axes[0].set_ylim(-0.5, 1.5)
+        axes[1].text(0.5, 0.5, loose_text, transform=axes[1].transAxes, ha="center", va="center", fontsize=10)
+        axes[1].set_yticks([])
+        axes[1].set_xlim(float(steps.min(initial=0)), float(steps.max(initial=1)))
     else:
         axes[0].step(steps, data["K"][1:], where="mid")
         if steps.size:
