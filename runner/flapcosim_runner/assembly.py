@@ -11,6 +11,7 @@ from pathlib import Path
 
 from .adapters import AeroFmu, InProcessAero, InProcessStructure, StructureFmu
 from .components import Component, FmuComponent
+from .release import release_state
 from .scenario import Scenario, ScenarioError
 
 FMU_DIR_ENV = "FLAPCOSIM_FMU_DIR"
@@ -71,7 +72,7 @@ class Assembly:
 
 def build_structure(scenario: Scenario) -> Component:
     choice = scenario.structure
-    x0 = scenario.initial_state()
+    x0 = release_state(scenario.initial_state(), scenario.dt, scenario.release)  # created at the release
     if choice.kind == "mujoco":
         return InProcessStructure.mujoco_from_vehicle_file(scenario.vehicle, scenario.dt, x0, substeps=choice.substeps)
     if choice.kind == "fmu":

@@ -126,6 +126,9 @@ def _apply_overrides(scenario: Scenario, args: argparse.Namespace) -> Scenario:
         if not (args.duration > 0 and abs(steps - round(steps)) <= 1e-6 * steps):
             raise ScenarioError(f"command line: --duration = {args.duration!r} is not a positive whole number of steps of dt = {scenario.dt!r}")
         scenario = replace(scenario, duration=float(args.duration))
+        if scenario.release is not None and scenario.release.prescribed_steps >= scenario.n_steps:
+            raise ScenarioError(f"command line: --duration = {args.duration!r} ends before the release "
+                                f"([release] {scenario.release.prescribed_steps} prescribed steps)")
     return scenario
 
 
@@ -176,7 +179,7 @@ def execute(scenario: Scenario, quiet: bool = False, plots: bool = True, stream=
             warnings.showwarning = show_warning
             outcome = run_coupled(
                 assembly.aero, assembly.structure, scenario.initial_state(), scenario.dt, scenario.n_steps,
-                scenario.coupling, observers=observers, keep_records=False,
+                scenario.coupling, observers=observers, keep_records=False, release=scenario.release,
             )
         status, message = outcome.status, outcome.message
         if outcome.error is not None and not isinstance(outcome.error, ValueError):

@@ -132,6 +132,7 @@ class StepRecord:
     tolerance: float  # ε_rel ‖D Δx‖ + ε_abs at the accepted iterate (NaN for loose)
     load_mismatch: float  # ‖l̂_{n+1} − l_{n+1}‖ (NaN for loose)
     capped: bool
+    phase: str = "free"  # "prescribed" during a release's prescribed steps (release.py)
     residual_history: list[float] = field(default_factory=list)
     factor_history: list[float] = field(default_factory=list)
     time_aero_s: float = 0.0

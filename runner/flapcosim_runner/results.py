@@ -2,7 +2,8 @@
 
     time_history.csv   one row per snapshot (row 0 is t0): time, the 12 state components,
                        the 6 official load components, K, trials, final |D r|, load
-                       mismatch, capped flag, wall times, then the flight quantities
+                       mismatch, capped flag, wall times, phase (initial | prescribed | free,
+                       see release.py), then the flight quantities
                        (airspeed, α, β, γ, CL..Cn, each wing's flap/pitch/sweep; flight_data)
     iterations.csv     one row per sub-iteration: step, k, |D r^(k)|, λ^(k)
     summary.json       settings, versions, counts, timings, status ok/interrupted/error
@@ -42,7 +43,7 @@ STEP_COLUMNS = (
     "K", "trials", "residual_norm", "load_mismatch", "capped",
     "time_aero_s", "time_structure_s", "time_fmi_s", "time_master_s", "time_step_s",
 )
-HEADER = ("step", "t_s", *STATE_COLUMNS, *LOAD_COLUMNS, *STEP_COLUMNS)
+HEADER = ("step", "t_s", *STATE_COLUMNS, *LOAD_COLUMNS, *STEP_COLUMNS, "phase")
 ITERATION_HEADER = ("step", "k", "residual_norm", "lambda")
 
 PACKAGES = ("flapcosim", "numpy", "numba", "mujoco", "fmpy", "pythonfmu", "matplotlib", "meshio", "imageio")
@@ -148,7 +149,7 @@ class ResultsWriter:
         nan = "nan"
         self._history_csv.writerow(
             [0, _number(t0), *map(_number, state), *map(_number, load), 0, 0, nan, nan, 0, 0.0, 0.0, 0.0, 0.0, 0.0,
-             *self._flight_cells(t0, state, load)]
+             "initial", *self._flight_cells(t0, state, load)]
         )
         self.rows += 1
         self._flush()
@@ -160,6 +161,7 @@ class ResultsWriter:
                 record.iterations, record.trials, _number(record.residual_norm), _number(record.load_mismatch),
                 int(record.capped), _number(record.time_aero_s), _number(record.time_structure_s),
                 _number(record.time_fmi_s), _number(record.time_master_s), _number(record.time_total_s),
+                record.phase,
                 *self._flight_cells(record.t, record.state, record.load),
             ]
         )
@@ -205,6 +207,8 @@ class StepStatistics:
         self.steps += 1
         if record.capped:
             self.capped_steps.append(record.n)
+        if record.phase == "prescribed":
+            return  # no coupling yet (release.py): K and residuals describe coupled steps only
         self.iterations.append(record.iterations)
         self.residuals.append(record.residual_norm)
         self.mismatch.append(record.load_mismatch)
@@ -261,8 +265,11 @@ def _json_default(value: Any) -> Any:
     return repr(value)
 
 
+TEXT_COLUMNS = ("phase",)
+
+
 def read_time_history(out_dir: str | Path) -> dict[str, np.ndarray]:
-    """Columns of time_history.csv by name (NaN for 'nan' cells)."""
+    """Columns of time_history.csv by name (NaN for 'nan' cells; text columns as strings)."""
     path = Path(out_dir) / TIME_HISTORY
     if not path.is_file():
         raise FileNotFoundError(f"no {TIME_HISTORY} in {out_dir}")
@@ -272,5 +279,8 @@ def read_time_history(out_dir: str | Path) -> dict[str, np.ndarray]:
         if header is None:
             raise ValueError(f"{path} is empty")
         rows = [row for row in reader if len(row) == len(header)]
-    data = np.array(rows, dtype=float).reshape(len(rows), len(header))
-    return {name: data[:, i] for i, name in enumerate(header)}
+    columns: dict[str, np.ndarray] = {}
+    for i, name in enumerate(header):
+        values = [row[i] for row in rows]
+        columns[name] = np.array(values, dtype=str if name in TEXT_COLUMNS else float)
+    return columns

@@ -28,6 +28,9 @@
     kind = "fmu"                      # fmu | in_process
     fmu = "..."                       # optional explicit FMU path
 
+    [release]                         # optional (release.py): fly the first steps prescribed
+    prescribed_steps = 100            # or prescribed_time = 0.5 [s]
+
 Relative FMU paths resolve against the scenario file's folder.
 """
 from __future__ import annotations
@@ -44,6 +47,7 @@ from flapcosim.conventions import make_state
 from flapcosim.field_names import did_you_mean, shown, typo_of
 
 from .coupling import ACCELERATORS, MODES, CouplingSettings
+from .release import Release, parse_release
 
 STRUCTURE_KINDS = ("mujoco", "mujoco_fmu", "c_fmu", "gimbal_fmu")
 AERO_KINDS = ("fmu", "in_process")
@@ -91,6 +95,7 @@ class Scenario:
     structure: StructureChoice = field(default_factory=lambda: StructureChoice("mujoco"))
     aero: AeroChoice = field(default_factory=lambda: AeroChoice("in_process"))
     output: Path | None = None
+    release: Release | None = None  # prescribed steps before free flight (release.py)
 
     @property
     def n_steps(self) -> int:
@@ -148,6 +153,7 @@ class Scenario:
                           "substeps": self.structure.substeps},
             "aerodynamics": {"kind": self.aero.kind, "fmu": str(self.aero.fmu) if self.aero.fmu else None},
             "output": str(self.output_dir()),
+            "release": self.release.as_dict() if self.release else None,
         }
 
 
@@ -257,7 +263,7 @@ def parse_scenario(data: dict[str, Any], source: Path | None = None) -> Scenario
     """A Scenario from parsed TOML data; `source` names the file in errors and anchors relative paths."""
     where = str(source) if source else "<scenario>"
     base = source.parent if source else Path.cwd()
-    known_sections = {"scenario", "initial", "coupling", "structure", "aerodynamics"}
+    known_sections = {"scenario", "initial", "coupling", "structure", "aerodynamics", "release"}
     unknown = sorted(set(data) - known_sections)
     if unknown:
         raise ScenarioError(
@@ -328,12 +334,13 @@ def parse_scenario(data: dict[str, Any], source: Path | None = None) -> Scenario
         raise aero_table.error("fmu", f"{aero_fmu!r} given but kind = {aero_kind!r}")
     aero_table.finish()
     aero = AeroChoice(aero_kind, None if aero_fmu is None else _resolve(aero_fmu, base))
+    release = parse_release(_section(data, "release", where), dt, int(round(steps)), omega)
 
     return Scenario(
         name=name, source=source, vehicle=vehicle, dt=dt, duration=duration,
         position=position, euler_deg=euler_deg, velocity=velocity, omega=omega,
         coupling=coupling, structure=structure, aero=aero,
-        output=None if output_text is None else Path(output_text),
+        output=None if output_text is None else Path(output_text), release=release,
     )
 
 

@@ -15,6 +15,7 @@ from flapcosim.conventions import LOAD_SIZE, OrientationError
 
 from .components import Component
 from .coupling import CouplingSettings, CouplingStepper, StepRecord, check_orientation, reference_scales
+from .release import Release, prescribed_records
 
 # A structure must reproduce the requested initial state to this accuracy (MuJoCo
 # stores the attitude as a quaternion, so Euler angles round-trip to ~1e-16).
@@ -59,8 +60,11 @@ def run_coupled(
     weights: np.ndarray | None = None,
     keep_records: bool = True,
     terminate: bool = True,
+    release: Release | None = None,
 ) -> RunOutcome:
-    """Run n_steps coupled steps of size dt from x0 at t0; never raises for a failed run."""
+    """Run n_steps steps of size dt from x0 at t0; never raises for a failed run.
+
+    With a `release`, its first steps are prescribed (release.py), the rest coupled."""
     start = time.perf_counter()
     records: list[StepRecord] = []
     steps_done = capped = iterations_total = trials_total = 0
@@ -70,22 +74,41 @@ def run_coupled(
     try:
         x0 = np.asarray(x0, dtype=float)
         check_orientation(x0, 0, t0, "initial state")
-        state = structure.initialize(t0, dt, np.zeros(LOAD_SIZE))
-        if not np.allclose(state, x0, rtol=INITIAL_STATE_TOLERANCE, atol=INITIAL_STATE_TOLERANCE):
+        t = t0
+        x_start = x0
+        prescribed = 0 if release is None else min(release.prescribed_steps, n_steps)
+        if prescribed:
+            # Release (release.py): the aerodynamics alone along the initial straight
+            # line, loads withheld; the structure is created at the release state.
+            load = aero.initialize(t0, dt, x0)
+            for observer in observers:
+                observer.on_start(t0, x0, load)
+            for record in prescribed_records(aero, x0, t0, dt, prescribed):
+                state, load, t = record.state, record.load, record.t
+                steps_done += 1
+                trials_total += record.trials
+                if keep_records:
+                    records.append(record)
+                for observer in observers:
+                    observer.on_step(record)
+            x_start = state
+        state = structure.initialize(t, dt, np.zeros(LOAD_SIZE))
+        if not np.allclose(state, x_start, rtol=INITIAL_STATE_TOLERANCE, atol=INITIAL_STATE_TOLERANCE):
             raise ValueError(
                 f"structure {structure.name!r} did not start at the requested initial state: "
-                f"asked {np.array2string(x0, precision=6)}, got {np.array2string(state, precision=6)}"
+                f"asked {np.array2string(x_start, precision=6)}, got {np.array2string(state, precision=6)}"
             )
-        # The structure owns the state: the aerodynamics starts from what it reports.
-        load = aero.initialize(t0, dt, state)
+        if not prescribed:
+            # The structure owns the state: the aerodynamics starts from what it reports.
+            load = aero.initialize(t0, dt, state)
         if weights is None:
             weights = reference_scales(aero, structure, dt).weights()
         stepper = CouplingStepper(aero, structure, settings, weights)
-        for observer in observers:
-            observer.on_start(t0, state, load)
+        if not prescribed:
+            for observer in observers:
+                observer.on_start(t0, state, load)
         init_time = time.perf_counter() - start
-        t = t0
-        for n in range(n_steps):
+        for n in range(prescribed, n_steps):
             record = stepper.step(n, t, dt, state, load)
             state, load, t = record.state, record.load, record.t
             steps_done += 1
