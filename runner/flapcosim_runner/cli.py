@@ -7,6 +7,7 @@
     flapcosim plot RESULTS_DIR
     flapcosim animate RESULTS_DIR [--output FILE] [--every N] [--fps F]
     flapcosim --version
+    flapcosim trim VEHICLE [--speed V] [--climb-angle DEG] --write SCENARIO.toml   (trim_command.py)
 
 Every input (scenario, vehicle, FMUs) is checked before anything is written; an input
 error exits 2 and creates nothing. A run into a folder that holds results writes into
@@ -38,6 +39,7 @@ from .results import ResultsWriter, StepStatistics, choose_run_folder, write_sum
 from .run_inputs import find_scenario, quiet_third_party, validate_inputs
 from .scenario import Scenario, ScenarioError, load_scenario
 from .simulation import run_coupled
+from .trim_command import add_trim_parser, trim_command
 
 DEFAULT_SCENARIO = "default_flapper.toml"
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -76,6 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     run.add_argument("--log-level", default="WARNING", type=str.upper, choices=("DEBUG", "INFO", "WARNING", "ERROR"),
                      help="logging level (DEBUG logs |D r| and lambda of every sub-iteration)")
+
+    add_trim_parser(commands)
 
     plot = commands.add_parser("plot", help="(re)draw the PNG plots of a results folder")
     plot.add_argument("results_dir")
@@ -332,6 +336,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _plot_command(args)
     if args.command == "animate":
         return _animate_command(args)
+    if args.command == "trim":
+        return trim_command(args)
     code, loaded_fmus = _run_command(args)
     if loaded_fmus and argv is None:
         # Files are closed and streams flushed: skip interpreter teardown on purpose.

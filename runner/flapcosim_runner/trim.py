@@ -1,4 +1,5 @@
-"""Steady-glide trim of a vehicle from the steady vortex lattice (for glide scenarios and tests).
+"""Steady-glide trim of a vehicle from the steady vortex lattice (glide scenarios, tests, and the
+periodic trim's initial guess; the trim a scenario starts from is periodic_trim.py).
 
 Unknowns: airspeed V, pitch angle ϑ and glide angle γ (descending positive), wings
 level, no sideslip. Equations: aero force + m g = 0 (Earth x and z) and pitching
@@ -35,11 +36,17 @@ def glide_state(speed: float, pitch: float, glide_angle: float) -> np.ndarray:
 def glide_trim(vehicle_path: str | Path, dt: float = 0.005, guess: tuple[float, float, float] = (8.0, 0.0, 0.05),
                tolerance: float = 1e-11, max_iterations: int = 30) -> GlideTrim:
     """Trim the vehicle in a steady, wings-level glide; ValueError if Newton fails."""
-    from flapcosim.aerodynamics.solver import build_aero_model
-    from flapcosim.aerodynamics.steady import steady_load
     from flapcosim.aerodynamics.vehicle import load_vehicle
 
-    vehicle = load_vehicle(vehicle_path)
+    return glide_trim_model(load_vehicle(vehicle_path), dt, guess, tolerance, max_iterations, where=str(vehicle_path))
+
+
+def glide_trim_model(vehicle, dt: float = 0.005, guess: tuple[float, float, float] = (8.0, 0.0, 0.05),
+                     tolerance: float = 1e-11, max_iterations: int = 30, where: str | None = None) -> GlideTrim:
+    """glide_trim of a loaded VehicleModel (the periodic trim's initial guess)."""
+    from flapcosim.aerodynamics.solver import build_aero_model
+    from flapcosim.aerodynamics.steady import steady_load
+
     model = build_aero_model(vehicle, dt)
     weight = vehicle.mass_properties.mass * STANDARD_GRAVITY
     c_ref = vehicle.reference.c_ref
@@ -62,4 +69,4 @@ def glide_trim(vehicle_path: str | Path, dt: float = 0.005, guess: tuple[float, 
             du[j] = 1e-6 * max(1.0, abs(u[j]))
             jacobian[:, j] = (residual(u + du) - r) / du[j]
         u = u - np.linalg.solve(jacobian, r)
-    raise ValueError(f"{vehicle_path}: no steady glide trim found from guess {guess} (residual {r.tolist()})")
+    raise ValueError(f"{where or vehicle.name}: no steady glide trim found from guess {guess} (residual {r.tolist()})")
