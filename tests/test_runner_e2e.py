@@ -19,6 +19,7 @@ from flapcosim.conventions import STANDARD_GRAVITY
 from flapcosim_runner.adapters import InProcessAero, InProcessStructure
 from flapcosim_runner.coupling import CouplingSettings
 from flapcosim_runner.results import read_time_history
+from flapcosim_runner.scenario import load_scenario
 from flapcosim_runner.simulation import run_coupled
 from flapcosim_runner.trim import glide_trim
 
@@ -162,11 +163,22 @@ def test_fmu_paths_match_the_in_process_path(fresh_fmus: Path, tmp_path: Path) -
 
 @pytest.mark.slow
 def test_default_scenario_runs_through_both_fmus(fresh_fmus: Path, tmp_path: Path) -> None:
+    # The default is released after its prescribed steps (release.py): run to 3 steps past it,
+    # through both FMUs and in process: the same released flight, phases marked in the CSV.
+    scenario = load_scenario(MODELS / "default_flapper.toml")
+    prescribed = scenario.release.prescribed_steps
+    duration = str((prescribed + 3) * scenario.dt)
     out = tmp_path / "default"
-    summary = run_cli(MODELS / "default_flapper.toml", out, fresh_fmus, "--duration", "0.03")
+    summary = run_cli(MODELS / "default_flapper.toml", out, fresh_fmus, "--duration", duration)
     assert summary["components"]["aerodynamics"].startswith("FMU ")
     assert summary["components"]["structure"].startswith("FMU ")
-    assert summary["steps_done"] == 6 and summary["capped_steps"] == 0
+    assert summary["steps_done"] == prescribed + 3 and summary["capped_steps"] == 0
+    in_process = tmp_path / "in_process"
+    run_cli(MODELS / "default_flapper.toml", in_process, fresh_fmus, "--duration", duration,
+            "--aero", "in_process", "--structure", "mujoco")
+    assert np.array_equal(trajectory(out), trajectory(in_process))
+    phase = read_time_history(out)["phase"]
+    assert list(phase) == ["initial"] + ["prescribed"] * prescribed + ["free"] * 3
 
 
 def test_accepted_state_is_exactly_a_mujoco_step() -> None:

@@ -108,11 +108,14 @@ def test_fmu_lookup_uses_the_environment_folder_first(tmp_path: Path, monkeypatc
         find_fmu("flapcosim_nothing.fmu")
 
 
-def test_default_scenario_flies_a_flapper_through_both_fmus() -> None:
+def test_default_scenario_flies_the_trimmed_flapper_through_both_fmus() -> None:
     scenario = load_scenario(MODELS / "default_flapper.toml")
-    assert scenario.vehicle == (MODELS / "flapper.toml").resolve() and scenario.vehicle.is_file()
+    # Written by `flapcosim trim models/flapper.toml ...` (docs/trim.md); tests/test_periodic_trim.py
+    # checks that it still balances flapper.toml.
+    assert scenario.vehicle == (MODELS / "default_flapper_vehicle.toml").resolve() and scenario.vehicle.is_file()
     assert scenario.aero.kind == "fmu" and scenario.structure.kind == "mujoco_fmu"
-    assert 0.9 <= scenario.duration <= 1.1 and scenario.coupling.mode == "strong"
+    assert scenario.release is not None and scenario.coupling.mode == "strong"
+    assert scenario.duration - scenario.release.prescribed_steps * scenario.dt == pytest.approx(2.0)
 
 
 def test_glider_scenario_starts_at_the_glide_trim() -> None:

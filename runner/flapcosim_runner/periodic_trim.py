@@ -70,6 +70,7 @@ class TrimSettings:
     window_chords: float = 10.0  # non-flapping: the averaging window [reference chords]
     tolerance: float = 1e-3  # max |r| (fractions of W, and of W c_ref for the moment)
     max_evaluations: int = 30
+    wake_max_rows: int | None = None  # set [wake] max_rows in the trimmed vehicle (and trim with it)
 
 
 @dataclass
@@ -227,6 +228,11 @@ def periodic_trim(vehicle_path: str | Path, target: TrimTarget = TrimTarget(), s
     path = Path(vehicle_path)
     data = read_vehicle_data(path)
     source, base = str(path), path.parent
+    if settings.wake_max_rows is not None:
+        if isinstance(settings.wake_max_rows, bool) or not isinstance(settings.wake_max_rows, int) or settings.wake_max_rows < 1:
+            raise TrimError(f"--wake-max-rows = {settings.wake_max_rows!r} must be an integer >= 1")
+        data = copy.deepcopy(data)
+        data.setdefault("wake", {})["max_rows"] = settings.wake_max_rows
     vehicle = parse_vehicle(data, source=source, base=base)
     if any(w != 0.0 for w in vehicle.wind_earth):
         raise TrimError(f"{path}: [atmosphere] wind = {list(vehicle.wind_earth)!r}: the trim assumes still air")
@@ -261,7 +267,7 @@ def periodic_trim(vehicle_path: str | Path, target: TrimTarget = TrimTarget(), s
     # Initial guess: the steady glide of the vehicle with its flapping stopped.
     steady_vehicle = parse_vehicle(without_flapping(data), source=source, base=base)
     try:
-        glide = glide_trim_model(steady_vehicle, settings.dt)
+        glide = glide_trim_model(steady_vehicle, settings.dt, tolerance=1e-7)
         guess_speed, guess_pitch = glide.speed, math.degrees(glide.pitch)
         guess_climb = -math.degrees(glide.glide_angle)
     except ValueError:
@@ -335,7 +341,7 @@ def periodic_trim(vehicle_path: str | Path, target: TrimTarget = TrimTarget(), s
         u, r, load = u_new, r_new, load_new
 
     p = unpack(u)
-    vehicle_changed = AMPLITUDE in names or TAIL in names
+    vehicle_changed = AMPLITUDE in names or TAIL in names or settings.wake_max_rows is not None
     trimmed_data = with_parameters(data, p.get(AMPLITUDE) if flapping else None, p.get(TAIL)) if vehicle_changed else copy.deepcopy(data)
     return PeriodicTrim(
         vehicle_path=path, vehicle_data=trimmed_data, vehicle_changed=vehicle_changed,

@@ -24,6 +24,7 @@ def add_trim_parser(commands: argparse._SubParsersAction) -> None:
     trim.add_argument("--cycles", type=int, default=2, help="flap cycles per evaluation, the last averaged (default 2)")
     trim.add_argument("--free-time", type=float, default=2.0, help="free flight after the release [s] (default 2)")
     trim.add_argument("--tolerance", type=float, default=1e-3, help="max cycle-mean residual, fraction of the weight (default 1e-3)")
+    trim.add_argument("--wake-max-rows", type=int, help="set [wake] max_rows in the trimmed vehicle: trim and run keep the newest N wake rows")
     trim.add_argument("--structure", default="mujoco", choices=STRUCTURE_KINDS, help="structure of the scenario (default mujoco)")
     trim.add_argument("--aero", default="in_process", choices=AERO_KINDS, help="aerodynamics of the scenario (default in_process)")
     trim.add_argument("--name", help="scenario name (default: the file's stem)")
@@ -45,7 +46,7 @@ def trim_command(args: argparse.Namespace) -> int:
             sys.stderr.write(f"error: command line: {flag} = {value!r} must be > 0\n")
             return EXIT_USAGE
     target = TrimTarget(speed=args.speed, climb_angle_deg=args.climb_angle)
-    settings = TrimSettings(dt=args.dt, cycles=args.cycles, tolerance=args.tolerance)
+    settings = TrimSettings(dt=args.dt, cycles=args.cycles, tolerance=args.tolerance, wake_max_rows=args.wake_max_rows)
     report = None if args.quiet else (lambda line: sys.stderr.write(line + "\n"))
     try:
         trim = periodic_trim(args.vehicle, target, settings, progress=report)

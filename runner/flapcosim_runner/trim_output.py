@@ -159,7 +159,7 @@ def write_trim(trim: PeriodicTrim, scenario_path: str | Path, run: TrimRun, comm
         "[initial]                      # Earth axes: x north, y east, z down",
         "position = [0.0, 0.0, 0.0]",
         f"euler_deg = [0.0, {trim.pitch_deg!r}, 0.0]",
-        f"velocity = [{float(x[6])!r}, 0.0, {float(x[8])!r}]",
+        f"velocity = [{float(x[6]) + 0.0!r}, 0.0, {float(x[8]) + 0.0!r}]",  # + 0.0: no -0.0
         "omega = [0.0, 0.0, 0.0]",
         "",
         "[release]",
