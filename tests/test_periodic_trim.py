@@ -124,8 +124,8 @@ def test_written_scenario_starts_at_the_trim(tmp_path: Path, coarse_flapper: Pat
     # Only the trimmed parameters differ from the source vehicle.
     amplitude = data["wing"][0]["kinematics"]["flap"]["amplitude"]
     assert amplitude == pytest.approx(level_at_8.unknowns["flap_amplitude"])
-    tail_change = {s["twist"] - o["twist"] for s, o in zip(data["wing"][1]["section"], original["wing"][1]["section"])}
-    assert tail_change == {pytest.approx(level_at_8.unknowns["tail_incidence"])}
+    tail_change = [s["twist"] - o["twist"] for s, o in zip(data["wing"][1]["section"], original["wing"][1]["section"])]
+    assert tail_change == pytest.approx([level_at_8.unknowns["tail_incidence"]] * len(tail_change))
     data["wing"][0]["kinematics"]["flap"]["amplitude"] = original["wing"][0]["kinematics"]["flap"]["amplitude"]
     for section, source in zip(data["wing"][1]["section"], original["wing"][1]["section"]):
         section["twist"] = source["twist"]
@@ -181,8 +181,8 @@ def test_committed_default_scenario_is_the_trim_of_flapper_toml() -> None:
     source = read_vehicle_data(MODELS / "flapper.toml")
     written["wing"][0]["kinematics"]["flap"]["amplitude"] = source["wing"][0]["kinematics"]["flap"]["amplitude"]
     written["wake"].pop("max_rows", None)
-    twist_change = {w["twist"] - s["twist"] for w, s in zip(written["wing"][1]["section"], source["wing"][1]["section"])}
-    assert len(twist_change) == 1
+    twist_change = [w["twist"] - s["twist"] for w, s in zip(written["wing"][1]["section"], source["wing"][1]["section"])]
+    assert max(twist_change) - min(twist_change) < 1e-12  # one incidence for the whole tail
     for section, original in zip(written["wing"][1]["section"], source["wing"][1]["section"]):
         section["twist"] = original["twist"]
     assert written == source, "flapper.toml changed: re-trim models/default_flapper.toml (docs/trim.md)"
