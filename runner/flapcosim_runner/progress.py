@@ -33,6 +33,7 @@ class ProgressBar:
         self.width = width
         self.done = 0
         self.iterations = 0
+        self.coupled = 0  # steps with sub-iterations (not a release's prescribed steps)
         self.capped = 0
         self._start = time.perf_counter()
         self._last_draw = -np.inf
@@ -44,6 +45,7 @@ class ProgressBar:
     def on_step(self, record: StepRecord) -> None:
         self.done += 1
         self.iterations += record.iterations
+        self.coupled += int(record.phase != "prescribed")
         self.capped += int(record.capped)
         now = time.perf_counter()
         if now - self._last_draw >= self.interval_s or self.done == self.total:
@@ -56,11 +58,11 @@ class ProgressBar:
         fraction = self.done / self.total
         filled = int(round(self.width * fraction))
         left = elapsed / self.done * (self.total - self.done) if self.done else float("nan")
-        mean_k = self.iterations / self.done if self.done else float("nan")
+        mean_k = f"{self.iterations / self.coupled:.2f}" if self.coupled else "- (prescribed)"
         capped = f"  capped {self.capped}" if self.capped else ""
         return (
             f"[{'#' * filled}{'.' * (self.width - filled)}] {self.done}/{self.total} steps"
-            f"  mean K {mean_k:.2f}{capped}  elapsed {_clock(elapsed)}  left {_clock(left)}"
+            f"  mean K {mean_k}{capped}  elapsed {_clock(elapsed)}  left {_clock(left)}"
         )
 
     def draw(self, now: float | None = None) -> None:
