@@ -96,7 +96,8 @@ def test_prescribed_steps_fly_the_straight_line_with_loads_withheld(small_flappe
     expected = free[0].interval_load[0:3] / mass + np.array([0.0, 0.0, STANDARD_GRAVITY])
     np.testing.assert_allclose(acceleration, expected, rtol=1e-6, atol=1e-9)
     assert np.linalg.norm(prescribed[-1].load[0:3]) > 0.1 * mass * STANDARD_GRAVITY
-    assert outcome.steps_done == 10
+    assert outcome.steps_done == 10 and outcome.prescribed_steps_done == 6
+    assert outcome.mean_iterations == pytest.approx(np.mean([r.iterations for r in free]))
 
 
 def test_release_at_zero_steps_is_the_plain_run(small_flapper: Path) -> None:

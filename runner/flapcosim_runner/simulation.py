@@ -42,10 +42,12 @@ class RunOutcome:
     weights: np.ndarray | None
     records: list[StepRecord] = field(default_factory=list)
     error: BaseException | None = None
+    prescribed_steps_done: int = 0  # a release's prescribed steps among steps_done (no sub-iterations)
 
     @property
     def mean_iterations(self) -> float:
-        return self.iterations_total / self.steps_done if self.steps_done else float("nan")
+        coupled = self.steps_done - self.prescribed_steps_done
+        return self.iterations_total / coupled if coupled else float("nan")
 
 
 def run_coupled(
@@ -67,7 +69,7 @@ def run_coupled(
     With a `release`, its first steps are prescribed (release.py), the rest coupled."""
     start = time.perf_counter()
     records: list[StepRecord] = []
-    steps_done = capped = iterations_total = trials_total = 0
+    steps_done = capped = iterations_total = trials_total = prescribed_done = 0
     state: np.ndarray | None = None
     status, message, error = "ok", "", None
     init_time = 0.0
@@ -86,6 +88,7 @@ def run_coupled(
             for record in prescribed_records(aero, x0, t0, dt, prescribed):
                 state, load, t = record.state, record.load, record.t
                 steps_done += 1
+                prescribed_done += 1
                 trials_total += record.trials
                 if keep_records:
                     records.append(record)
@@ -138,5 +141,5 @@ def run_coupled(
         wall_time_s=time.perf_counter() - start, init_time_s=init_time,
         iterations_total=iterations_total, trials_total=trials_total,
         final_state=None if state is None else np.array(state), weights=weights,
-        records=records, error=error,
+        records=records, error=error, prescribed_steps_done=prescribed_done,
     )
