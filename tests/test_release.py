@@ -147,7 +147,7 @@ def test_release_keys_parse(tmp_path: Path, small_flapper: Path) -> None:
         ("prescribed_time = 'soon'", None, "[release] prescribed_time: 'soon' must be a finite number >= 0"),
         ("prescribed_steps = 8", None, "[release] prescribed_steps: 8 (8 steps) leaves no free flight"),
         ("prescribed_steps = 2\nprescribed_time = 0.02", None, "given together with prescribed_steps"),
-        ("prescribed_step = 2", None, "unknown field(s) [release] prescribed_step"),
+        ("prescribed_step = 2", None, "unknown field [release] prescribed_step = 2 (did you mean prescribed_steps?)"),
         ("prescribed_steps = 2", "[0.0, 0.1, 0.0]", "[initial] omega must be zero"),
     ],
 )
