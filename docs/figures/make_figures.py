@@ -1,7 +1,7 @@
 """Draw the figures of docs/method.md: `python docs/figures/make_figures.py` (a few minutes).
 
     impulsive_start.png        CL after an impulsive start, four aspect ratios, with Wagner's 2-D curve
-    default_flapper_wake.png   the default scenario's vehicle and wake after one second
+    default_flapper_wake.png   the default scenario's vehicle and wake at the end of its run
                                (runs `flapcosim run default_flapper` in process, into a temporary folder)
 """
 from __future__ import annotations
