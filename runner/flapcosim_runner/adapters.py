@@ -47,11 +47,17 @@ class InProcessAero(InProcessComponent):
         self.last_load: Any = None
 
     @classmethod
-    def from_vehicle_file(cls, path: str | Path, dt: float, name: str = "aero") -> "InProcessAero":
+    def from_vehicle_file(cls, path: str | Path, dt: float, name: str = "aero", wake_method: str | None = None) -> "InProcessAero":
+        """wake_method: overrides the vehicle file's [wake] method (None: the file's)."""
+        from dataclasses import replace
+
         from flapcosim.aerodynamics.solver import build_aero_model
         from flapcosim.aerodynamics.vehicle import load_vehicle
 
-        return cls(build_aero_model(load_vehicle(path), dt), name=name)
+        vehicle = load_vehicle(path)
+        if wake_method is not None:
+            vehicle = replace(vehicle, wake_method=wake_method)
+        return cls(build_aero_model(vehicle, dt), name=name)
 
     def _initialize(self, t0: float, dt: float, start_inputs: np.ndarray) -> np.ndarray:
         _check_dt(self.name, self.model.dt, dt)

@@ -84,7 +84,7 @@ def build_structure(scenario: Scenario) -> Component:
 
 def build_aero(scenario: Scenario) -> Component:
     if scenario.aero.in_process:
-        return InProcessAero.from_vehicle_file(scenario.vehicle, scenario.dt)
+        return InProcessAero.from_vehicle_file(scenario.vehicle, scenario.dt, wake_method=scenario.aero.wake_method)
     path = scenario.aero.fmu or find_fmu(DEFAULT_FMU_NAMES["aero"], scenario, "aerodynamics FMU")
     return AeroFmu(path, scenario.vehicle, scenario.dt)
 

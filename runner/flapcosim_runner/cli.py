@@ -30,6 +30,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Sequence
 
+from flapcosim.aerodynamics.vehicle import WAKE_METHODS
+
 from .assembly import FMU_DIR_ENV, REPOSITORY_ROOT, Assembly, assemble
 from .components import ComponentError
 from .coupling import ACCELERATORS, SubIterationCapWarning
@@ -74,6 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--mode", choices=("strong", "loose"), help="coupling mode")
     run.add_argument("--accelerator", choices=ACCELERATORS, help="sub-iteration accelerator (docs/coupling_accelerators.md)")
     run.add_argument("--duration", type=float, help="simulated time [s], overrides the scenario")
+    run.add_argument("--wake-method", choices=WAKE_METHODS,
+                     help="induced wake velocities: overrides the vehicle file's [wake] method (docs/wake.md)")
     run.add_argument("--fmu-dir", help=f"folder to look for FMUs in first (also ${FMU_DIR_ENV})")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     run.add_argument("--log-level", default="WARNING", type=str.upper, choices=("DEBUG", "INFO", "WARNING", "ERROR"),
@@ -125,6 +129,11 @@ def _apply_overrides(scenario: Scenario, args: argparse.Namespace) -> Scenario:
         if not path.is_file():
             raise ScenarioError(f"command line: --aero-fmu = {args.aero_fmu!r}: no such file")
         scenario = replace(scenario, aero=replace(scenario.aero, fmu=path))
+    if args.wake_method is not None:
+        if not scenario.aero.in_process:
+            raise ScenarioError("command line: --wake-method works with in-process aerodynamics only; "
+                                "for the aerodynamics FMU set [wake] method in its vehicle file")
+        scenario = replace(scenario, aero=replace(scenario.aero, wake_method=args.wake_method))
     if args.duration is not None:
         steps = args.duration / scenario.dt
         if not (args.duration > 0 and abs(steps - round(steps)) <= 1e-6 * steps):

@@ -74,6 +74,7 @@ class StructureChoice:
 class AeroChoice:
     kind: str  # "fmu" | "in_process"
     fmu: Path | None = None
+    wake_method: str | None = None  # --wake-method: overrides the vehicle file's [wake] method
 
     @property
     def in_process(self) -> bool:
@@ -151,7 +152,8 @@ class Scenario:
             "coupling": self.coupling.as_dict(),
             "structure": {"kind": self.structure.kind, "fmu": str(self.structure.fmu) if self.structure.fmu else None,
                           "substeps": self.structure.substeps},
-            "aerodynamics": {"kind": self.aero.kind, "fmu": str(self.aero.fmu) if self.aero.fmu else None},
+            "aerodynamics": {"kind": self.aero.kind, "fmu": str(self.aero.fmu) if self.aero.fmu else None,
+                             "wake_method_override": self.aero.wake_method},
             "output": str(self.output_dir()),
             "release": self.release.as_dict() if self.release else None,
         }

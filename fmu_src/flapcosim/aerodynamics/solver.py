@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from flapcosim import conventions
+from flapcosim.aerodynamics import fast_wake
 from flapcosim.aerodynamics.geometry import (
     MIRROR_Y,
     BoundGeometry,
@@ -275,21 +276,24 @@ def induced_transport(model: AeroModel, snap: AeroSnapshot) -> tuple[np.ndarray,
     if model.vehicle.wake_model == "prescribed":
         result = tuple(np.zeros_like(p) for p in snap.wake_points)
     else:
-        sources = Segments.concat(
-            [
-                _bound_segments(model, snap.bound, snap.gamma),
-                _wake_segments(model, snap.wake_points, snap.wake_strengths),
-            ]
-        )
+        bound = _bound_segments(model, snap.bound, snap.gamma)
+        wake = _wake_segments(model, snap.wake_points, snap.wake_strengths)
         affine = None
         if model.vehicle.ground is not None:
             frame_n = _frame(model, snap.state, f"snapshot n = {snap.n}")
             affine = _image(model, frame_n)
-        sources = _with_image(sources, affine)
         targets = model.right_surfaces if snap.symmetric else tuple(range(len(model.surfaces)))
         target_points = tuple(snap.wake_points[k] for k in targets)
         flat = np.concatenate([p.reshape(-1, 3) for p in target_points])
-        velocity = dict(zip(targets, _split_points(sources.velocity_at(flat), target_points)))
+        vehicle = model.vehicle
+        if fast_wake.use_treecode(vehicle.wake_method, snap.wake_ring_count):
+            # the bound lattice exact, the wake (and its ground image) through the tree
+            flat_velocity = _with_image(bound, affine).velocity_at(flat) + fast_wake.SegmentTree.build(
+                _with_image(wake, affine)
+            ).velocity_at(flat, vehicle.wake_opening_angle)
+        else:
+            flat_velocity = _with_image(Segments.concat([bound, wake]), affine).velocity_at(flat)
+        velocity = dict(zip(targets, _split_points(flat_velocity, target_points)))
         if snap.symmetric:
             for k in targets:
                 velocity[k + 1] = mirror_grid(velocity[k])

@@ -114,9 +114,17 @@ class VehicleModel:
     wake_max_rows: int | None  # keep only the newest rows (None: the whole wake)
     ground: GroundPlane | None
     external_loads: Callable[..., Any] | None
+    wake_method: str = "auto"  # induced wake velocities: one of WAKE_METHODS (fast_wake)
+    wake_opening_angle: float = 0.3  # the treecode's accuracy setting theta (smaller: more exact)
 
 
 _SPACINGS = ("uniform", "cosine")
+# How the wake's induced velocities are summed (fast_wake; docs/wake.md): the default
+# picks direct Biot-Savart for small wakes and the treecode for large ones.
+WAKE_METHODS = ("auto", "direct", "treecode")
+DEFAULT_WAKE_METHOD = "auto"
+# The treecode's opening angle theta: loads within 0.1% of direct (docs/wake.md).
+DEFAULT_OPENING_ANGLE = 0.3
 # Squire's eddy-viscosity factor for the wake core growth. With a laminar core
 # (delta = 1) the filaments of a strongly flapping wing's free wake pass within a
 # core radius of each other and the wake blows up; 1000 keeps it regular.
@@ -377,6 +385,10 @@ def parse_vehicle(data: dict, source: str = "<vehicle>", base: Path | None = Non
     max_rows = wake_f.raw("max_rows", None)
     if max_rows is not None:
         max_rows = wake_f.integer("max_rows", minimum=1)
+    wake_method = wake_f.string("method", DEFAULT_WAKE_METHOD, WAKE_METHODS)
+    opening_angle = wake_f.number("opening_angle", DEFAULT_OPENING_ANGLE, positive=True)
+    if opening_angle >= 1.0:
+        raise wake_f.error("opening_angle", f"must be below 1 (the treecode's accuracy; default {DEFAULT_OPENING_ANGLE}), got {opening_angle!r}")
     wake_f.finish()
 
     ground_f = top.sub("ground", optional=True)
@@ -405,6 +417,8 @@ def parse_vehicle(data: dict, source: str = "<vehicle>", base: Path | None = Non
         wake_max_rows=max_rows,
         ground=ground,
         external_loads=external,
+        wake_method=wake_method,
+        wake_opening_angle=opening_angle,
     )
 
 
