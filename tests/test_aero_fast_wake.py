@@ -187,3 +187,24 @@ def test_wake_method_keys_are_read_and_checked() -> None:
         parse_vehicle({**base, "wake": {"method": "fmm"}})
     with pytest.raises(VehicleFileError, match=r"wake\.opening_angle.*1\.5"):
         parse_vehicle({**base, "wake": {"opening_angle": 1.5}})
+
+
+def test_cli_wake_method_overrides_the_vehicle_file(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """--wake-method reaches the in-process model; the FMU path refuses it with exit 2;
+    an unknown method is a usage error."""
+    from flapcosim_runner import assembly
+    from flapcosim_runner.cli import _apply_overrides, build_parser, main
+    from flapcosim_runner.scenario import load_scenario
+
+    models = TESTS.parent / "models"
+    scenario = load_scenario(models / "long_glide.toml")
+    assert scenario.n_steps == 2000 and scenario.aero.in_process
+    args = build_parser().parse_args(["run", str(models / "long_glide.toml"), "--wake-method", "treecode"])
+    aero = assembly.build_aero(_apply_overrides(scenario, args))
+    assert aero.model.vehicle.wake_method == "treecode"
+    assert assembly.build_aero(scenario).model.vehicle.wake_method == "auto"  # the file's
+    assert main(["run", str(models / "long_glide.toml"), "--aero", "fmu", "--wake-method", "direct"]) == 2
+    assert "--wake-method works with in-process aerodynamics only" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["run", str(models / "long_glide.toml"), "--wake-method", "fmm"])
+    assert exc.value.code == 2

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flapcosim.aerodynamics import tree_kernels
+from flapcosim.aerodynamics import kernels, tree_kernels
 from flapcosim.aerodynamics.lattice import Segments, core_term
 
 # bench/bench_wake_scaling.py: below this many wake rings the direct sum is faster
@@ -62,10 +62,12 @@ class SegmentTree:
             velocity, counts = np.zeros_like(points), np.zeros((points.shape[0], 2), np.int64)
         else:
             a, b = self.a, self.b
-            velocity, counts = tree_kernels.tree_velocity(
-                points, a[0], a[1], a[2], b[0], b[1], b[2], self.strength, self.core_term,
-                self.lo, self.hi, self.child, self.centre, self.size2, self.moments, float(theta),
-            )
+            # about a thousand segments' worth of work per point (direct plus expansions)
+            with kernels.threads_for(points.shape[0] * min(self.strength.size, 1000)):
+                velocity, counts = tree_kernels.tree_velocity(
+                    points, a[0], a[1], a[2], b[0], b[1], b[2], self.strength, self.core_term,
+                    self.lo, self.hi, self.child, self.centre, self.size2, self.moments, float(theta),
+                )
         return (velocity, counts) if with_counts else velocity
 
 

@@ -14,11 +14,35 @@ Compiled code is cached on disk (cache=True), so a second process does not compi
 """
 from __future__ import annotations
 
+import contextlib
+from typing import Iterator
+
+import numba
 import numpy as np
 from numba import njit, prange
 
 FOUR_PI_INV = 1.0 / (4.0 * np.pi)
 _TINY = 1e-300  # keeps 0/0 (a point on a zero-core segment) at 0
+# Calls with fewer point-segment pairs run on the calling thread alone (about 14 ms of
+# work on a quiet core). A parallel region's fork and join costs microseconds on an
+# idle machine but milliseconds when the cores are shared: 40 points x 15,600
+# segments took 1.5 ms on one thread against 32 ms on two (median, load 8). Each
+# point's sum is the same loop either way, so the bits do not depend on it.
+SERIAL_MAX_PAIRS = 8_000_000
+
+
+@contextlib.contextmanager
+def threads_for(pairs: int) -> Iterator[None]:
+    """Run the kernels called inside on one thread when `pairs` is small."""
+    if pairs >= SERIAL_MAX_PAIRS:
+        yield
+        return
+    previous = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(previous)
 
 
 @njit(fastmath=True, error_model="numpy", inline="always")
