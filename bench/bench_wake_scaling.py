@@ -27,7 +27,7 @@ from flapcosim.aerodynamics.vehicle import load_vehicle
 from flapcosim.conventions import make_state
 
 ROOT = Path(__file__).resolve().parents[1]
-CHECKPOINTS = (1000, 2000, 5000, 10000, 20000, 50000)
+CHECKPOINTS = (1000, 2000, 3000, 5000, 10000, 20000, 50000)
 TRIM = make_state(theta=np.radians([0.0, 2.1976, 0.0]), v=(9.63266, 0.0, 0.15665))  # glider_scenario.toml
 
 
@@ -46,6 +46,7 @@ def timed_transport(model: solver.AeroModel, snap: solver.AeroSnapshot, repeats:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--max-rings", type=int, default=50000)
+    parser.add_argument("--checkpoints", help=f"comma-separated wake sizes [rings] (default {CHECKPOINTS})")
     parser.add_argument("--fit-from", type=int, default=5000, help="fit the exponents from this many rings up")
     parser.add_argument("--plot", default=str(ROOT / "docs" / "wake_scaling.png"))
     args = parser.parse_args()
@@ -57,7 +58,7 @@ def main() -> None:
     print(f"load average at start: {os.getloadavg()}; opening angle {theta}, leaf size {fast_wake.LEAF_SIZE}")
     snap, _ = solver.initial_snapshot(grow, TRIM)
     # warm the JIT of both paths on a small wake
-    for _ in range(3):
+    for _ in range(2):
         snap, _ = solver.step(grow, snap, TRIM)
     for model in models.values():
         timed_transport(model, snap, 1)
@@ -65,11 +66,12 @@ def main() -> None:
     print("| wake rings | steps | targets | segments | direct [ms] | treecode [ms] | direct / treecode | max error / RMS speed |")
     print("|---|---|---|---|---|---|---|---|")
     grow_start = time.perf_counter()
-    for target in (c for c in CHECKPOINTS if c <= args.max_rings):
+    checkpoints = tuple(int(c) for c in args.checkpoints.split(",")) if args.checkpoints else CHECKPOINTS
+    for target in (c for c in checkpoints if c <= args.max_rings):
         while snap.wake_ring_count < target:
             snap, _ = solver.step(grow, snap, TRIM)
-        t_tree, fast = timed_transport(models["treecode"], snap, 3)
-        t_direct, exact = timed_transport(models["direct"], snap, 3 if target <= 10000 else 1)
+        t_tree, fast = timed_transport(models["treecode"], snap, 5)
+        t_direct, exact = timed_transport(models["direct"], snap, 5 if target <= 10000 else 1)
         fast_flat = np.concatenate([v.reshape(-1, 3) for v in fast])
         exact_flat = np.concatenate([v.reshape(-1, 3) for v in exact])
         rms = np.sqrt(np.mean(np.sum(exact_flat**2, axis=1)))

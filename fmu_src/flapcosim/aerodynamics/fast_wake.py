@@ -24,7 +24,7 @@ from flapcosim.aerodynamics import kernels, tree_kernels
 from flapcosim.aerodynamics.lattice import Segments, core_term
 
 # bench/bench_wake_scaling.py: below this many wake rings the direct sum is faster
-AUTO_TREECODE_MIN_RINGS = 2000
+AUTO_TREECODE_MIN_RINGS = 500
 LEAF_SIZE = 32
 
 
