@@ -63,11 +63,12 @@ class SegmentTree:
         else:
             a, b = self.a, self.b
             # about a thousand segments' worth of work per point (direct plus expansions)
-            with kernels.threads_for(points.shape[0] * min(self.strength.size, 1000)):
-                velocity, counts = tree_kernels.tree_velocity(
-                    points, a[0], a[1], a[2], b[0], b[1], b[2], self.strength, self.core_term,
-                    self.lo, self.hi, self.child, self.centre, self.size2, self.moments, float(theta),
-                )
+            small = kernels.serial(points.shape[0] * min(self.strength.size, 1000))
+            kernel = tree_kernels.tree_velocity_serial if small else tree_kernels.tree_velocity
+            velocity, counts = kernel(
+                points, a[0], a[1], a[2], b[0], b[1], b[2], self.strength, self.core_term,
+                self.lo, self.hi, self.child, self.centre, self.size2, self.moments, float(theta),
+            )
         return (velocity, counts) if with_counts else velocity
 
 

@@ -14,35 +14,24 @@ Compiled code is cached on disk (cache=True), so a second process does not compi
 """
 from __future__ import annotations
 
-import contextlib
-from typing import Iterator
-
-import numba
 import numpy as np
 from numba import njit, prange
 
 FOUR_PI_INV = 1.0 / (4.0 * np.pi)
 _TINY = 1e-300  # keeps 0/0 (a point on a zero-core segment) at 0
-# Calls with fewer point-segment pairs run on the calling thread alone (about 14 ms of
-# work on a quiet core). A parallel region's fork and join costs microseconds on an
+# Calls with fewer point-segment pairs run the serial driver of a kernel (about 14 ms
+# of work on a quiet core). A parallel region's fork and join costs microseconds on an
 # idle machine but milliseconds when the cores are shared: 40 points x 15,600
-# segments took 1.5 ms on one thread against 32 ms on two (median, load 8). Each
-# point's sum is the same loop either way, so the bits do not depend on it.
+# segments took 1.5 ms on one thread against 32 ms on two (median, load 8). The
+# choice depends on the sizes only, so the same inputs always take the same driver.
+# (Separate serial drivers, not numba.set_num_threads: calling that in a process that
+# also hosts the pythonfmu aerodynamics FMU made pythonfmu's native layer crash.)
 SERIAL_MAX_PAIRS = 8_000_000
 
 
-@contextlib.contextmanager
-def threads_for(pairs: int) -> Iterator[None]:
-    """Run the kernels called inside on one thread when `pairs` is small."""
-    if pairs >= SERIAL_MAX_PAIRS:
-        yield
-        return
-    previous = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        yield
-    finally:
-        numba.set_num_threads(previous)
+def serial(pairs: int) -> bool:
+    """Whether a call of `pairs` point-segment pairs takes a kernel's serial driver."""
+    return pairs < SERIAL_MAX_PAIRS
 
 
 @njit(fastmath=True, error_model="numpy", inline="always")
@@ -54,20 +43,61 @@ def _segment_factor(r1x, r1y, r1z, r2x, r2y, r2z, core_term):
     return (l1 + l2) / (l12 * (l12 + r1x * r2x + r1y * r2y + r1z * r2z) + core_term + _TINY)
 
 
+@njit(fastmath=True, error_model="numpy", inline="always")
+def segments_velocity(px, py, pz, ax, ay, az, bx, by, bz, strength, core_term, start, stop):
+    """Velocity (times 4 pi) at one point from segments start..stop-1 (the inner loop)."""
+    u = 0.0
+    v = 0.0
+    w = 0.0
+    for s in range(start, stop):
+        r1x = px - ax[s]
+        r1y = py - ay[s]
+        r1z = pz - az[s]
+        r2x = px - bx[s]
+        r2y = py - by[s]
+        r2z = pz - bz[s]
+        k = strength[s] * _segment_factor(r1x, r1y, r1z, r2x, r2y, r2z, core_term[s])
+        u += k * (r1y * r2z - r1z * r2y)
+        v += k * (r1z * r2x - r1x * r2z)
+        w += k * (r1x * r2y - r1y * r2x)
+    return u, v, w
+
+
 @njit(parallel=True, fastmath=True, error_model="numpy", cache=True)
 def induced_velocity(points, ax, ay, az, bx, by, bz, strength, core_term):
     """Velocity induced at `points` (P, 3) by vortex segments a->b (SoA, length S)."""
-    n_points = points.shape[0]
-    n_segments = ax.shape[0]
-    out = np.empty((n_points, 3))
-    for p in prange(n_points):
-        px = points[p, 0]
-        py = points[p, 1]
-        pz = points[p, 2]
-        u = 0.0
-        v = 0.0
-        w = 0.0
-        for s in range(n_segments):
+    out = np.empty((points.shape[0], 3))
+    for p in prange(points.shape[0]):
+        u, v, w = segments_velocity(points[p, 0], points[p, 1], points[p, 2], ax, ay, az, bx, by, bz, strength, core_term, 0, ax.shape[0])
+        out[p, 0] = u * FOUR_PI_INV
+        out[p, 1] = v * FOUR_PI_INV
+        out[p, 2] = w * FOUR_PI_INV
+    return out
+
+
+@njit(fastmath=True, error_model="numpy", cache=True)
+def induced_velocity_serial(points, ax, ay, az, bx, by, bz, strength, core_term):
+    """`induced_velocity` on the calling thread (small calls)."""
+    out = np.empty((points.shape[0], 3))
+    for p in range(points.shape[0]):
+        u, v, w = segments_velocity(points[p, 0], points[p, 1], points[p, 2], ax, ay, az, bx, by, bz, strength, core_term, 0, ax.shape[0])
+        out[p, 0] = u * FOUR_PI_INV
+        out[p, 1] = v * FOUR_PI_INV
+        out[p, 2] = w * FOUR_PI_INV
+    return out
+
+
+@njit(fastmath=True, error_model="numpy", inline="always")
+def _ring_normal_row(out, p, points, normals, ax, ay, az, bx, by, bz, core_term):
+    px = points[p, 0]
+    py = points[p, 1]
+    pz = points[p, 2]
+    nx = normals[p, 0]
+    ny = normals[p, 1]
+    nz = normals[p, 2]
+    for r in range(ax.shape[0] // 4):
+        acc = 0.0
+        for s in range(4 * r, 4 * r + 4):
             r1x = px - ax[s]
             r1y = py - ay[s]
             r1z = pz - az[s]
@@ -77,43 +107,25 @@ def induced_velocity(points, ax, ay, az, bx, by, bz, strength, core_term):
             cx = r1y * r2z - r1z * r2y
             cy = r1z * r2x - r1x * r2z
             cz = r1x * r2y - r1y * r2x
-            k = strength[s] * _segment_factor(r1x, r1y, r1z, r2x, r2y, r2z, core_term[s])
-            u += k * cx
-            v += k * cy
-            w += k * cz
-        out[p, 0] = u * FOUR_PI_INV
-        out[p, 1] = v * FOUR_PI_INV
-        out[p, 2] = w * FOUR_PI_INV
-    return out
+            k = _segment_factor(r1x, r1y, r1z, r2x, r2y, r2z, core_term[s])
+            acc += k * (cx * nx + cy * ny + cz * nz)
+        out[p, r] = acc * FOUR_PI_INV
 
 
 @njit(parallel=True, fastmath=True, error_model="numpy", cache=True)
 def ring_normal_influence(points, normals, ax, ay, az, bx, by, bz, core_term):
     """AIC block: normal velocity at points (P, 3) along normals (P, 3) induced by
     unit-strength rings, each given as 4 consecutive segments (SoA, length 4 R)."""
-    n_points = points.shape[0]
-    n_rings = ax.shape[0] // 4
-    out = np.empty((n_points, n_rings))
-    for p in prange(n_points):
-        px = points[p, 0]
-        py = points[p, 1]
-        pz = points[p, 2]
-        nx = normals[p, 0]
-        ny = normals[p, 1]
-        nz = normals[p, 2]
-        for r in range(n_rings):
-            acc = 0.0
-            for s in range(4 * r, 4 * r + 4):
-                r1x = px - ax[s]
-                r1y = py - ay[s]
-                r1z = pz - az[s]
-                r2x = px - bx[s]
-                r2y = py - by[s]
-                r2z = pz - bz[s]
-                cx = r1y * r2z - r1z * r2y
-                cy = r1z * r2x - r1x * r2z
-                cz = r1x * r2y - r1y * r2x
-                k = _segment_factor(r1x, r1y, r1z, r2x, r2y, r2z, core_term[s])
-                acc += k * (cx * nx + cy * ny + cz * nz)
-            out[p, r] = acc * FOUR_PI_INV
+    out = np.empty((points.shape[0], ax.shape[0] // 4))
+    for p in prange(points.shape[0]):
+        _ring_normal_row(out, p, points, normals, ax, ay, az, bx, by, bz, core_term)
+    return out
+
+
+@njit(fastmath=True, error_model="numpy", cache=True)
+def ring_normal_influence_serial(points, normals, ax, ay, az, bx, by, bz, core_term):
+    """`ring_normal_influence` on the calling thread (small calls)."""
+    out = np.empty((points.shape[0], ax.shape[0] // 4))
+    for p in range(points.shape[0]):
+        _ring_normal_row(out, p, points, normals, ax, ay, az, bx, by, bz, core_term)
     return out

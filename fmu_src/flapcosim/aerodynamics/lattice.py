@@ -47,10 +47,8 @@ class Segments:
             return np.zeros_like(points)
         a = np.ascontiguousarray(self.start.T)
         b = np.ascontiguousarray(self.end.T)
-        with kernels.threads_for(points.shape[0] * self.strength.size):
-            return kernels.induced_velocity(
-                points, a[0], a[1], a[2], b[0], b[1], b[2], self.strength, core_term(self.start, self.end, self.core2)
-            )
+        kernel = kernels.induced_velocity_serial if kernels.serial(points.shape[0] * self.strength.size) else kernels.induced_velocity
+        return kernel(points, a[0], a[1], a[2], b[0], b[1], b[2], self.strength, core_term(self.start, self.end, self.core2))
 
 
 def grid_segments(grid: np.ndarray, gamma: np.ndarray, row_core2: np.ndarray) -> Segments:
@@ -100,10 +98,11 @@ def ring_influence(points: np.ndarray, normals: np.ndarray, corners: np.ndarray,
     end = np.roll(corners, -1, axis=1).reshape(-1, 3)
     a = np.ascontiguousarray(start.T)
     b = np.ascontiguousarray(end.T)
-    with kernels.threads_for(points.shape[0] * start.shape[0]):
-        return kernels.ring_normal_influence(
-            np.ascontiguousarray(points),
-            np.ascontiguousarray(normals),
-            a[0], a[1], a[2], b[0], b[1], b[2],
-            core_term(start, end, np.repeat(core2, 4)),
-        )
+    small = kernels.serial(points.shape[0] * start.shape[0])
+    kernel = kernels.ring_normal_influence_serial if small else kernels.ring_normal_influence
+    return kernel(
+        np.ascontiguousarray(points),
+        np.ascontiguousarray(normals),
+        a[0], a[1], a[2], b[0], b[1], b[2],
+        core_term(start, end, np.repeat(core2, 4)),
+    )

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from flapcosim.aerodynamics.kernels import FOUR_PI_INV, _segment_factor
+from flapcosim.aerodynamics.kernels import FOUR_PI_INV, segments_velocity
 
 # Per node: M0 (3), M1 (3 x 3, row-major [a, k]), M2 (3 x 3 x 3, [a, k, l]).
 N_MOMENTS = 3 + 9 + 27
@@ -187,25 +187,6 @@ def build_moments(ax, ay, az, bx, by, bz, strength, core_term, lo, hi, child):
 
 
 @njit(fastmath=True, error_model="numpy", inline="always")
-def _direct_range(px, py, pz, ax, ay, az, bx, by, bz, strength, core_term, start, stop):
-    u = 0.0
-    v = 0.0
-    w = 0.0
-    for s in range(start, stop):
-        r1x = px - ax[s]
-        r1y = py - ay[s]
-        r1z = pz - az[s]
-        r2x = px - bx[s]
-        r2y = py - by[s]
-        r2z = pz - bz[s]
-        k = strength[s] * _segment_factor(r1x, r1y, r1z, r2x, r2y, r2z, core_term[s])
-        u += k * (r1y * r2z - r1z * r2y)
-        v += k * (r1z * r2x - r1x * r2z)
-        w += k * (r1x * r2y - r1y * r2x)
-    return u, v, w
-
-
-@njit(fastmath=True, error_model="numpy", inline="always")
 def _expansion(m, rx, ry, rz):
     """Velocity (times 4 pi) of a node's moments m (39,) at R = (rx, ry, rz)."""
     r2 = rx * rx + ry * ry + rz * rz
@@ -251,54 +232,68 @@ def _expansion(m, rx, ry, rz):
     return u, v, w
 
 
+@njit(fastmath=True, error_model="numpy", inline="always")
+def _tree_point(out, counts, p, points, ax, ay, az, bx, by, bz, strength, core_term, lo, hi, child, centre, size2, moments, theta2):
+    """One target point: walk the tree in a fixed order, expansions or direct leaves."""
+    px = points[p, 0]
+    py = points[p, 1]
+    pz = points[p, 2]
+    u = 0.0
+    v = 0.0
+    w = 0.0
+    n_direct = 0
+    n_far = 0
+    stack = np.empty(_STACK, np.int64)
+    stack[0] = 0
+    top = 1
+    while top > 0:
+        top -= 1
+        i = stack[top]
+        rx = px - centre[i, 0]
+        ry = py - centre[i, 1]
+        rz = pz - centre[i, 2]
+        r2 = rx * rx + ry * ry + rz * rz
+        if r2 * theta2 > size2[i]:
+            du, dv, dw = _expansion(moments[i], rx, ry, rz)
+            n_far += 1
+        elif child[i] < 0 or top + 2 > _STACK:
+            du, dv, dw = segments_velocity(px, py, pz, ax, ay, az, bx, by, bz, strength, core_term, lo[i], hi[i])
+            n_direct += hi[i] - lo[i]
+        else:
+            stack[top] = child[i] + 1
+            stack[top + 1] = child[i]
+            top += 2
+            continue
+        u += du
+        v += dv
+        w += dw
+    out[p, 0] = u * FOUR_PI_INV
+    out[p, 1] = v * FOUR_PI_INV
+    out[p, 2] = w * FOUR_PI_INV
+    counts[p, 0] = n_direct
+    counts[p, 1] = n_far
+
+
 @njit(parallel=True, fastmath=True, error_model="numpy", cache=True)
 def tree_velocity(points, ax, ay, az, bx, by, bz, strength, core_term, lo, hi, child, centre, size2, moments, theta):
     """Velocity at points (P, 3) induced by the segments of a built tree (tree order).
 
     Returns (velocity (P, 3), counts (P, 2)): counts are the segments summed directly
-    and the nodes used through their moments, per point (for diagnostics).
+    and the nodes used through their moments, per point (for diagnostics). Each point
+    is one thread's sequential walk, so its sum has a fixed order.
     """
-    n_points = points.shape[0]
-    out = np.empty((n_points, 3))
-    counts = np.zeros((n_points, 2), np.int64)
-    theta2 = theta * theta
-    for p in prange(n_points):
-        px = points[p, 0]
-        py = points[p, 1]
-        pz = points[p, 2]
-        u = 0.0
-        v = 0.0
-        w = 0.0
-        n_direct = 0
-        n_far = 0
-        stack = np.empty(_STACK, np.int64)
-        stack[0] = 0
-        top = 1
-        while top > 0:
-            top -= 1
-            i = stack[top]
-            rx = px - centre[i, 0]
-            ry = py - centre[i, 1]
-            rz = pz - centre[i, 2]
-            r2 = rx * rx + ry * ry + rz * rz
-            if r2 * theta2 > size2[i]:
-                du, dv, dw = _expansion(moments[i], rx, ry, rz)
-                n_far += 1
-            elif child[i] < 0 or top + 2 > _STACK:
-                du, dv, dw = _direct_range(px, py, pz, ax, ay, az, bx, by, bz, strength, core_term, lo[i], hi[i])
-                n_direct += hi[i] - lo[i]
-            else:
-                # fixed visiting order: the same sum order for a point, whatever the threads
-                stack[top] = child[i] + 1
-                stack[top + 1] = child[i]
-                top += 2
-                continue
-            u += du
-            v += dv
-            w += dw
-        out[p, 0] = u * FOUR_PI_INV
-        out[p, 1] = v * FOUR_PI_INV
-        out[p, 2] = w * FOUR_PI_INV
-        counts[p, 0] = n_direct
-        counts[p, 1] = n_far
+    out = np.empty((points.shape[0], 3))
+    counts = np.zeros((points.shape[0], 2), np.int64)
+    for p in prange(points.shape[0]):
+        _tree_point(out, counts, p, points, ax, ay, az, bx, by, bz, strength, core_term, lo, hi, child, centre, size2, moments, theta * theta)
+    return out, counts
+
+
+@njit(fastmath=True, error_model="numpy", cache=True)
+def tree_velocity_serial(points, ax, ay, az, bx, by, bz, strength, core_term, lo, hi, child, centre, size2, moments, theta):
+    """`tree_velocity` on the calling thread (small calls)."""
+    out = np.empty((points.shape[0], 3))
+    counts = np.zeros((points.shape[0], 2), np.int64)
+    for p in range(points.shape[0]):
+        _tree_point(out, counts, p, points, ax, ay, az, bx, by, bz, strength, core_term, lo, hi, child, centre, size2, moments, theta * theta)
     return out, counts
