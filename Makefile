@@ -21,11 +21,13 @@ $(STAMP): pyproject.toml
 
 fmus: $(FMUS)
 
-$(BUILD)/flapcosim_aero.fmu: $(STAMP) fmu_src/flapcosim/slaves/flapcosim_aero_fmu.py fmu_src/flapcosim/slaves/build_aero_fmu.py models/flapper.toml
+# Each Python FMU carries the whole flapcosim package in its runtime: any source change rebuilds it.
+PACKAGE_SOURCES := $(shell find fmu_src/flapcosim -name '*.py' -o -name '*.c' -o -name '*.h' -o -name '*.xml')
+
+$(BUILD)/flapcosim_aero.fmu: $(STAMP) $(PACKAGE_SOURCES) models/flapper.toml
 	$(PY) -m flapcosim.slaves.build_aero_fmu $(BUILD)
 
-$(BUILD)/flapcosim_mujoco_body.fmu $(BUILD)/flapcosim_gimbal_rig.fmu $(BUILD)/flapcosim_c_rigid_body.fmu &: $(STAMP) \
-		$(wildcard fmu_src/flapcosim/structure/*.py fmu_src/flapcosim/structure/c_rigid_body/*) fmu_src/flapcosim/slaves/build_structure_fmus.py
+$(BUILD)/flapcosim_mujoco_body.fmu $(BUILD)/flapcosim_gimbal_rig.fmu $(BUILD)/flapcosim_c_rigid_body.fmu &: $(STAMP) $(PACKAGE_SOURCES)
 	$(PY) -m flapcosim.slaves.build_structure_fmus $(BUILD)
 
 run: fmus

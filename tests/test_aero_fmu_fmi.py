@@ -32,12 +32,23 @@ def test_build_layout_and_model_description(aero_fmu):
         assert "resources/flapcosim_aero_fmu.py" in names
         assert zf.read("resources/slavemodule.txt").decode().strip() == "flapcosim_aero_fmu"
         assert "resources/flapcosim_aero_vehicle/vehicle_a.toml" in names
-        assert not any(n.startswith("resources/flapcosim/") for n in names), "flapcosim must not be bundled"
-        # linux64: the status shim in front of pythonfmu's renamed library, told fmu.error's VR
-        assert {"binaries/linux64/FlapcosimAero.so", "binaries/linux64/FlapcosimAero_pythonfmu.so"} <= names
-        assert "error_flag_vr = 31" in zf.read("resources/flapcosim_status.txt").decode()
+        # self-contained: flapcosim's FMI library, a Python runtime with flapcosim, numpy and
+        # numba, the kernels compiled at build time; nothing of pythonfmu's binaries
+        runtime = "resources/flapcosim_runtime/"
+        assert [n for n in names if n.startswith("binaries/")] == ["binaries/linux64/FlapcosimAero.so"]
+        assert {runtime + "bin/python3", runtime + "BUILD_ID",
+                runtime + "lib/python3.11/site-packages/flapcosim/aerodynamics/solver.py",
+                runtime + "lib/python3.11/site-packages/numba/__init__.py",
+                runtime + "lib/python3.11/site-packages/numpy/__init__.py"} <= names
+        assert any(n.startswith(runtime + "numba_cache/") and n.endswith(".nbi") for n in names)
+        assert "resources/flapcosim_status.txt" not in names
+        modes = {info.filename: (info.external_attr >> 16) & 0o777 for info in zf.infolist()}
+        assert modes[runtime + "bin/python3"] == 0o755
+        assert all(mode & 0o444 == 0o444 for mode in modes.values())  # world-readable
+    assert fmu.stat().st_mode & 0o777 == 0o644
     md = fmpy.read_model_description(str(fmu))
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    assert not md.coSimulation.needsExecutionTool
     by_vr = {v.valueReference: v for v in md.modelVariables}
     for vr, name in enumerate(("state.p[1]", "state.p[2]", "state.p[3]", "state.theta[1]", "state.theta[2]",
                                "state.theta[3]", "state.v[1]", "state.v[2]", "state.v[3]", "state.omega[1]",
@@ -318,7 +329,7 @@ def _expect_error(inst: FmuInstance, t: float, dt: float, x: np.ndarray, *fragme
     inst.slave.setReal(STATE_VRS, list(x))
     with pytest.raises(FMICallException) as info:
         inst.slave.doStep(t, dt)
-    # fmi2Error: the status shim turns pythonfmu's Discard (do_step() -> False) into Error
+    # fmi2Error (not Discard, not Fatal): the FMU stays usable
     assert info.value.status == FMI2_ERROR
     assert inst.slave.getInteger([inst.vr["fmu.error"]]) == [1]
     new = inst.messages[before:]
@@ -399,14 +410,15 @@ def test_bad_vehicle_file_is_an_error_not_fatal(aero_fmu, tmp_path, case, fragme
     inst = FmuInstance(fmu)
     with pytest.raises(FMICallException) as info:
         inst.initialize(prescribed_state(0), vehicle_file=str(path))
-    assert info.value.status == FMI2_ERROR  # the status shim reads fmu.error after exitInitializationMode
+    assert info.value.status == FMI2_ERROR
     assert inst.slave.getInteger([inst.vr["fmu.error"]]) == [1]
     errors = inst.errors()
     assert len(errors) == 1, inst.messages
     for fragment in fragments:
         assert fragment in errors[0], (fragment, errors[0])
     assert np.all(np.isnan(inst.loads()))
-    _expect_error(inst, 0.0, DT, prescribed_state(1), *fragments)
+    # still in initialization mode: a doStep there is refused as such
+    _expect_error(inst, 0.0, DT, prescribed_state(1), "fmi2DoStep is not allowed in initialization mode")
     inst.close()
 
 
@@ -419,19 +431,21 @@ def test_bad_initial_state_is_an_error(aero_fmu):
         inst.initialize(x0)
     assert info.value.status == FMI2_ERROR
     assert len(inst.errors()) == 1 and "pitch theta" in inst.errors()[0] and "initial state" in inst.errors()[0]
-    _expect_error(inst, 0.0, DT, prescribed_state(1), "initialization failed")
+    _expect_error(inst, 0.0, DT, prescribed_state(1), "fmi2DoStep is not allowed in initialization mode")
     inst.close()
 
 
-def test_log_reaches_callback_only_with_logging_on(aero_fmu):
-    """pythonfmu forwards the slave's log only when instantiated with loggingOn=True."""
+def test_without_logging_only_warnings_and_errors_reach_the_callback(aero_fmu):
+    """loggingOn=False silences the info messages; an error still says why it happened."""
     fmu, _ = aero_fmu
     inst = FmuInstance(fmu, logging=False)
     inst.initialize(prescribed_state(0))
+    assert inst.messages == []  # "initialized: ..." is an fmi2OK message
     inst.slave.setReal(STATE_VRS, list(prescribed_state(1)))
     with pytest.raises(FMICallException):
         inst.slave.doStep(0.0, 3 * DT)
-    assert inst.messages == []
+    assert [s for s, _ in inst.messages] == [FMI2_ERROR]
+    assert "communication step size" in inst.messages[0][1]
     inst.close()
 
 
@@ -470,11 +484,14 @@ def test_reset_after_failed_initialization_and_fixed_parameters(aero_fmu):
     inst.initialize(prescribed_state(0))
     assert inst.slave.getInteger([inst.vr["fmu.error"]]) == [0]
     assert len(inst.errors()) == 1
-    # dt and vehicle_file are fixed: changes after initialization are ignored with a warning
-    inst.slave.setReal([inst.vr["dt"]], [5 * DT])
-    inst.slave.setString([inst.vr["vehicle_file"]], ["other.toml"])
-    warnings = [m for s, m in inst.messages if s == 1]
-    assert len(warnings) == 2 and "fixed parameter" in warnings[0] and "fixed parameter" in warnings[1]
+    # dt and vehicle_file are fixed: setting them after initialization is an error, and changes nothing
+    with pytest.raises(FMICallException) as info:
+        inst.slave.setString([inst.vr["vehicle_file"]], ["other.toml"])
+    assert info.value.status == FMI2_ERROR
+    with pytest.raises(FMICallException):
+        inst.slave.setReal([inst.vr["dt"]], [5 * DT])
+    errors = inst.errors()[1:]
+    assert len(errors) == 2 and all("cannot be set after initialization" in m for m in errors), errors
     assert inst.real("dt") == DT
     assert inst.slave.getString([inst.vr["vehicle_file"]])[0] == b"flapcosim_aero_vehicle/vehicle_a.toml"
     assert np.array_equal(inst.step(0.0, DT, prescribed_state(1)), ref[1])

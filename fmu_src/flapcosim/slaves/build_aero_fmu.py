@@ -1,9 +1,10 @@
 """Build the aerodynamics FMU: `python -m flapcosim.slaves.build_aero_fmu [outdir] [--vehicle PATH] [--dt DT]`.
 
-Writes `<outdir>/flapcosim_aero.fmu` (default outdir: ./build). The FMU carries the
-slave script, pythonfmu's export library and, as resources, the default vehicle file
-(plus any Python hook files it names by relative path); it does NOT carry the
-`flapcosim` package, which the importing Python must have installed.
+Writes `<outdir>/flapcosim_aero.fmu` (default outdir: ./build). The FMU is
+self-contained (flapcosim.slaves.self_contained): flapcosim's FMI library, a Python
+runtime with numpy, numba and flapcosim, the kernels compiled at build time, and, as
+resources, the default vehicle file (plus any Python hook files it names by relative
+path). The importing host needs nothing installed.
 """
 from __future__ import annotations
 
@@ -20,6 +21,8 @@ from flapcosim.slaves import flapcosim_aero_fmu as slave_module
 FMU_NAME = "flapcosim_aero.fmu"
 VEHICLE_DIR = "flapcosim_aero_vehicle"  # resources/<this>/: unlikely to shadow an import
 DEFAULT_DT = 1.0e-3
+# What the slave imports beyond the standard library and flapcosim.
+AERO_DISTRIBUTIONS = ("numpy", "numba", "llvmlite")
 
 
 def default_vehicle_path() -> Path:
@@ -93,9 +96,14 @@ def build_aero_fmu(outdir: str | Path = "build", vehicle: str | Path | None = No
             # otherwise pick up that module instead of its own resources' copy.
             sys.path[:] = saved_path
             sys.modules.pop(script.stem, None)
-    from flapcosim.slaves.status_shim import install_status_shim
+    from flapcosim.slaves.self_contained import make_self_contained, smoke_test
 
-    install_status_shim(Path(fmu), slave_module.VR_ERROR_FLAG)  # errors as fmi2Error, not Discard / OK
+    try:
+        make_self_contained(Path(fmu), AERO_DISTRIBUTIONS,
+                            self_test=lambda unpacked: smoke_test(unpacked, {"state.v[1]": 8.0}))
+    except BaseException:
+        Path(fmu).unlink(missing_ok=True)  # no FMU rather than one that needs our Python
+        raise
     return Path(fmu)
 
 
@@ -108,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         fmu = build_aero_fmu(args.outdir, args.vehicle, args.dt)
-    except (OSError, ValueError) as exc:  # VehicleFileError is a ValueError
+    except (OSError, ValueError, RuntimeError) as exc:  # VehicleFileError is a ValueError
         print(f"build_aero_fmu: error: {exc}", file=sys.stderr)
         return 1
     print(f"built {fmu.resolve()}")

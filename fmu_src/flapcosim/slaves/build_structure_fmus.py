@@ -2,9 +2,9 @@
 
     python -m flapcosim.slaves.build_structure_fmus [outdir]      (default: build/)
 
-produces outdir/flapcosim_mujoco_body.fmu, flapcosim_gimbal_rig.fmu (pythonfmu; they
-import flapcosim at run time, which the importing interpreter must have installed; their
-linux64 library is flapcosim's status shim, see flapcosim.slaves.status_shim) and
+produces outdir/flapcosim_mujoco_body.fmu, flapcosim_gimbal_rig.fmu (pythonfmu slaves,
+made self-contained: they carry a Python runtime with numpy, MuJoCo and flapcosim, see
+flapcosim.slaves.self_contained) and
 flapcosim_c_rigid_body.fmu (C, compiled here with gcc against fmpy's FMI 2.0 headers).
 """
 from __future__ import annotations
@@ -27,6 +27,8 @@ PYTHON_SLAVES = {
     "flapcosim_mujoco_body": _SLAVES / "flapcosim_mujoco_body_fmu.py",
     "flapcosim_gimbal_rig": _SLAVES / "flapcosim_gimbal_rig_fmu.py",
 }
+# What the MuJoCo slaves import beyond the standard library and flapcosim.
+STRUCTURE_DISTRIBUTIONS = ("numpy", "mujoco", "glfw", "typing_extensions")
 # Both components need the communication step to equal their dt.
 _PYTHONFMU_OPTIONS = dict(canGetAndSetFMUstate=True, canSerializeFMUstate=True, canHandleVariableCommunicationStepSize=False)
 
@@ -49,8 +51,7 @@ def make_world_readable(path: Path) -> None:
 def build_python_fmu(model_identifier: str, outdir: Path) -> Path:
     from pythonfmu.builder import FmuBuilder
 
-    from flapcosim.slaves.status_shim import install_status_shim
-    from flapcosim.structure.fmu_slave import VR_ERROR_FLAG
+    from flapcosim.slaves.self_contained import make_self_contained, smoke_test
 
     outdir.mkdir(parents=True, exist_ok=True)
     dest = outdir / f"{model_identifier}.fmu"
@@ -59,11 +60,10 @@ def build_python_fmu(model_identifier: str, outdir: Path) -> Path:
         script = Path(tmp) / PYTHON_SLAVES[model_identifier].name
         shutil.copy2(PYTHON_SLAVES[model_identifier], script)
         FmuBuilder.build_FMU(script, dest=dest, **_PYTHONFMU_OPTIONS)
-    # Errors as fmi2Error instead of pythonfmu's fmi2Discard / ignored init failure.
     try:
-        install_status_shim(dest, VR_ERROR_FLAG)
+        make_self_contained(dest, STRUCTURE_DISTRIBUTIONS, self_test=lambda unpacked: smoke_test(unpacked, {}))
     except BaseException:
-        dest.unlink(missing_ok=True)  # no FMU rather than one that reports errors as Discard
+        dest.unlink(missing_ok=True)  # no FMU rather than one that needs our Python
         raise
     make_world_readable(dest)
     return dest

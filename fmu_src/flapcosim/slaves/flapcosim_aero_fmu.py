@@ -17,13 +17,10 @@ Semantics (spec/equations.md, "How this maps onto FMI"):
   a state of another FMU or of another model (vehicle, dt, lattice, wake) is
   refused with StateMismatchError and leaves the instance unchanged.
 
-Errors never raise out of the slave (pythonfmu turns any exception into fmi2Fatal):
-they are logged with status fmi2Error, `fmu.error` is set and `do_step` returns False,
-leaving the FMU state unchanged. pythonfmu 0.7 reports that as fmi2Discard (and a
-failed exitInitializationMode as fmi2OK); the build's status shim
-(flapcosim.slaves.status_shim) turns both into fmi2Error on linux64.
-The one exception: refusing a state (set-state, deserialize) raises StateBytesError,
-which pythonfmu 0.7 reports as fmi2Fatal with the message; the instance is unchanged.
+Errors are logged with status fmi2Error, `fmu.error` is set and `do_step` returns
+False, leaving the FMU state unchanged; refusing a state (set-state, deserialize)
+raises StateBytesError with the reason. The FMU's worker process
+(flapcosim.slaves.fmi_worker) reports each as fmi2Error from that call.
 """
 from __future__ import annotations
 
@@ -64,7 +61,7 @@ VR_DT = 28
 N_REAL = 29
 VR_WAKE_RINGS = 29  # Integer
 VR_VEHICLE_FILE = 30  # String
-VR_ERROR_FLAG = 31  # Integer `fmu.error`, read by the status shim
+VR_ERROR_FLAG = 31  # Integer `fmu.error`: 1 after a failed exitInitializationMode or doStep
 # Outputs that a failed initialization leaves undefined (NaN).
 _INIT_OUTPUTS = slice(12, 28)
 
@@ -275,6 +272,14 @@ class FlapcosimAero(Fmi2Slave):
 
     def _wake_ring_count(self) -> int:
         return 0 if self._snapshot is None else int(self._snapshot.wake_ring_count)
+
+    def fmi_call_refused(self, message: str) -> None:
+        """The FMU's worker refused a call (e.g. a doStep at the wrong time): fmu.error says so."""
+        self._failed = 1
+
+    def fmi_step_size(self) -> float:
+        """The fixed communication step size (parameter dt), for the worker's doStep check."""
+        return float(self._real[VR_DT])
 
     # ------------------------------------------------------------ lifecycle
     def setup_experiment(self, start_time: float, stop_time: float | None = None,

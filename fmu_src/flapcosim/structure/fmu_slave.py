@@ -11,19 +11,14 @@ Value references (pythonfmu numbers them in registration order; the C FMU mirror
     42     fmu.error (Integer output): 1 when the last exitInitializationMode or doStep
            failed, else 0 (pythonfmu FMUs only; the C FMU reports errors directly)
 
-pythonfmu 0.7 turns a Python exception into fmi2Fatal and a `False` from do_step into
-fmi2Discard; exitInitializationMode's return value is ignored. So nothing may raise:
-errors are logged with status error, do_step returns False, and `fmu.error` is set.
-The build puts flapcosim's status shim (flapcosim.slaves.status_shim) in front of the
-linux64 library: it turns that Discard into fmi2Error and reads `fmu.error` after
-exitInitializationMode to return fmi2Error there. Invalid parameters make the outputs
-NaN as well.
+Errors are logged with status error, do_step returns False and `fmu.error` is set;
+the FMU's worker process (flapcosim.slaves.fmi_worker) reports each as fmi2Error from
+that call. Invalid parameters make the outputs NaN as well.
 
 Saved states are data only (flapcosim.state_codec, docs/state_format.md): kind = the
 model identifier, fields native / load / out, and the model identity (mass, inertia,
 dt, substeps, MuJoCo model); a state of another FMU or model is refused with
-StateMismatchError (raised: pythonfmu 0.7 reports it as fmi2Fatal with the message)
-and leaves the instance unchanged.
+StateMismatchError (fmi2Error through the worker) and leaves the instance unchanged.
 """
 from __future__ import annotations
 
@@ -32,7 +27,7 @@ import traceback
 from typing import Any
 
 import numpy as np
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
 from flapcosim.conventions import LOAD_PORT_NAMES, LOAD_SIZE, STATE_PORT_NAMES, STATE_SIZE
@@ -54,7 +49,7 @@ INITIAL_PORT_NAMES = tuple(n.replace("state.", "initial.") for n in STATE_PORT_N
 # Relative mismatch tolerated between the communication step and dt: the master
 # passes dt itself, so anything beyond round-off is a configuration error.
 _STEP_RTOL = 1e-9
-# Value reference of `fmu.error`, written into the FMU for the status shim.
+# Value reference of `fmu.error`.
 VR_ERROR_FLAG = 42
 # Serialized FMU states: kinds are the model identifiers of the slaves built on this class.
 STATE_KINDS = ("flapcosim_mujoco_body", "flapcosim_gimbal_rig")
@@ -96,6 +91,8 @@ class StructureSlave(Fmi2Slave):
         self._component: MujocoComponent | None = None
         self._identity: dict | None = None  # of _component (flapcosim.state_identity), for saved states
         self._error: str | None = None
+        # fmpy simulate and C hosts run the FMU standalone with its own dt as the step.
+        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=self.dt)
         self._failed = 0  # fmu.error
         self._diag[:] = (self.mass, float(np.sum(self._inertia[:3]) / 3.0))
         self._register_ports()
@@ -129,6 +126,14 @@ class StructureSlave(Fmi2Slave):
                        variability=Fmi2Variability.discrete, initial=Fmi2Initial.exact, start=0)
         self.register_variable(flag)
         assert flag.value_reference == VR_ERROR_FLAG, flag.value_reference
+
+    def fmi_call_refused(self, message: str) -> None:
+        """The FMU's worker refused a call (e.g. a doStep at the wrong time): fmu.error says so."""
+        self._failed = 1
+
+    def fmi_step_size(self) -> float:
+        """The fixed communication step size (parameter dt), for the worker's doStep check."""
+        return float(self._component.dt if self._component is not None else self.dt)
 
     def _make_component(self, mass: float, inertia: np.ndarray, dt: float, substeps: int, x0: np.ndarray) -> MujocoComponent:
         raise NotImplementedError

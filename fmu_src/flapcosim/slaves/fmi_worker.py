@@ -1,0 +1,570 @@
+"""The FMU's worker process: runs one pythonfmu slave for the C library fmi2_process_bridge.c.
+
+Started by fmi2Instantiate as `<resources>/flapcosim_runtime/bin/python3 -m
+flapcosim.slaves.fmi_worker 3`, with the socket to the host on fd 3. It answers each
+request with a status and the slave's log messages (wire format in the C file).
+
+The FMI 2.0 co-simulation semantics live here, the same for every slave:
+- modes: instantiated -> initialization -> step -> terminated; a call that is illegal
+  in the current mode gets fmi2Error and changes nothing;
+- `doStep(t, h)`: t must be the FMU's time (the start time, advanced by every step,
+  or the time of the state set last) and h the FMU's fixed step size (`fmi_step_size()`
+  of the slave); NaN included;
+- a slave that returns False, logs an error or raises gets fmi2Error, and the instance
+  stays usable; fmi2Fatal is kept for a worker that cannot go on;
+- FMU states live here, keyed by the id the C side gives; serialized states are an
+  envelope (magic, version, model identifier, mode, time, the slave's own bytes,
+  SHA-256) around the slave's data-only encoding: nothing is ever unpickled.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import signal
+import socket
+import struct
+import sys
+import traceback
+from pathlib import Path
+from typing import Any, Callable
+
+PROTOCOL_VERSION = 1
+OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
+(OP_INSTANTIATE, OP_SETUP, OP_ENTER_INIT, OP_EXIT_INIT, OP_TERMINATE, OP_RESET, OP_FREE,
+ OP_DEBUG_LOGGING) = range(1, 9)
+OP_SET_REAL, OP_GET_REAL, OP_SET_INTEGER, OP_GET_INTEGER = 10, 11, 12, 13
+OP_SET_BOOLEAN, OP_GET_BOOLEAN, OP_SET_STRING, OP_GET_STRING = 14, 15, 16, 17
+OP_DO_STEP = 20
+OP_GET_STATE, OP_SET_STATE, OP_FREE_STATE, OP_SERIALIZE, OP_DESERIALIZE = 30, 31, 32, 33, 34
+
+INSTANTIATED, INITIALIZATION, STEP, TERMINATED = "instantiated", "initialization", "step", "terminated"
+_MODE_CODES = {INSTANTIATED: 0, INITIALIZATION: 1, STEP: 2, TERMINATED: 3}
+_MODES_BY_CODE = {v: k for k, v in _MODE_CODES.items()}
+
+STATE_MAGIC = b"FLAPCOSIM-FMU-STATE\x00"
+STATE_VERSION = 1
+_DIGEST = 32
+# A step size is the master's dt itself, off by rounding at most; a communication
+# point accumulated as t += h drifts by rounding that grows with the run.
+_STEP_RTOL = 1e-9
+_TIME_RTOL = 1e-6
+
+
+class FmiCallError(Exception):
+    """A call the FMU refuses: fmi2Error with this message, nothing changed."""
+
+
+class SlaveReportedError(FmiCallError):
+    """The slave failed the call and logged why itself: fmi2Error, no message of ours."""
+
+
+class _Frame:
+    """Bounds-checked reader of one request body."""
+
+    def __init__(self, data: bytes) -> None:
+        self.data, self.pos = data, 0
+
+    def take(self, n: int) -> bytes:
+        if n < 0 or self.pos + n > len(self.data):
+            raise FmiCallError("malformed request from the FMU library")
+        out = self.data[self.pos:self.pos + n]
+        self.pos += n
+        return out
+
+    def u32(self) -> int:
+        return struct.unpack("<I", self.take(4))[0]
+
+    def u64(self) -> int:
+        return struct.unpack("<Q", self.take(8))[0]
+
+    def f64(self) -> float:
+        return struct.unpack("<d", self.take(8))[0]
+
+    def str(self) -> str:
+        return self.take(self.u32()).decode("utf-8", errors="replace")
+
+    def array(self, fmt: str, n: int) -> tuple:
+        return struct.unpack(f"<{n}{fmt}", self.take(n * struct.calcsize(fmt)))
+
+
+def _pack_str(text: str) -> bytes:
+    raw = text.encode("utf-8", errors="replace")
+    return struct.pack("<I", len(raw)) + raw
+
+
+def _describe(exc: BaseException) -> str:
+    return "".join(traceback.format_exception_only(type(exc), exc)).strip()
+
+
+# ----------------------------------------------------------------- numba cache
+def configure_numba_cache(runtime: Path) -> None:
+    """Keep compiled kernels per machine, not per unpack folder.
+
+    numba's own locators put the cache beside the source (new after every unpack) or
+    under a folder named after the source's absolute path. A locator of ours maps the
+    bundled flapcosim sources to `~/.cache/flapcosim-fmu/<build id>/<package path>`.
+    The FMU ships the kernels compiled at build time; they seed that folder, and numba
+    uses them where the CPU matches the build machine's (elsewhere it compiles once per
+    machine and keeps the result there).
+    """
+    build_id_file = runtime / "BUILD_ID"
+    if not build_id_file.is_file():
+        return
+    build_id = build_id_file.read_text().strip()
+    package_root = (runtime / "lib").resolve()
+    override = os.environ.get("FLAPCOSIM_FMU_CACHE_DIR")
+    if override:
+        cache_root = Path(override)
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or (Path(os.environ["HOME"]) / ".cache" if os.environ.get("HOME") else None)
+        cache_root = Path(base) / "flapcosim-fmu" / build_id if base else runtime / "numba_cache"
+    shipped = runtime / "numba_cache"
+    try:
+        if shipped.is_dir() and shipped.resolve() != cache_root.resolve() and not (cache_root / ".seeded").exists():
+            import shutil
+
+            shutil.copytree(shipped, cache_root, dirs_exist_ok=True)
+            (cache_root / ".seeded").write_text(build_id)
+    except OSError:
+        cache_root = runtime / "numba_cache"  # read-only home: use (and maybe extend) the shipped copy
+
+    from numba.core import caching
+
+    class _BundledCacheLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):  # noqa: SLF001
+        # numba is pinned by the bundle, so its private locator API is a fixed target.
+        # The source stamp stays numba's own content hash of the file.
+        def __init__(self, py_func: Any, py_file: str) -> None:
+            relative = Path(py_file).resolve().relative_to(package_root)
+            self._py_file = py_file
+            self._lineno = py_func.__code__.co_firstlineno
+            self._cache_path = str(cache_root / relative.parent)
+
+        def get_cache_path(self) -> str:
+            return self._cache_path
+
+        @classmethod
+        def from_function(cls, py_func: Any, py_file: str) -> "_BundledCacheLocator | None":
+            try:
+                Path(py_file).resolve().relative_to(package_root)
+            except ValueError:
+                return None
+            return cls(py_func, py_file)
+
+    caching.CacheImpl._locator_classes.insert(0, _BundledCacheLocator)  # noqa: SLF001
+
+
+# ----------------------------------------------------------------- the session
+class Session:
+    """One FMU instance: the slave object, its FMI mode and time, its saved states."""
+
+    def __init__(self) -> None:
+        self.slave: Any = None
+        self.slave_class: Any = None
+        self.kwargs: dict[str, Any] = {}
+        self.model_identifier = ""
+        self.mode = INSTANTIATED
+        self.time = 0.0
+        self.start_time = 0.0
+        self.logging_on = False
+        self.states: dict[int, tuple[str, float, Any]] = {}
+        self.real_vrs: list[int] = []
+        self.pending_logs: list[tuple[int, str, str]] = []
+
+    # --- logging ---------------------------------------------------------------------
+    def log(self, status: int, message: str) -> None:
+        names = {OK: "logAll", WARNING: "logStatusWarning", DISCARD: "logStatusDiscard",
+                 ERROR: "logStatusError", FATAL: "logStatusFatal"}
+        self.pending_logs.append((status, names.get(status, "logAll"), message))
+
+    def take_logs(self) -> tuple[list[tuple[int, str, str]], int]:
+        """The slave's queued messages plus ours, and the worst status among them."""
+        logs = []
+        if self.slave is not None:
+            for msg in self.slave.log_queue:
+                logs.append((int(msg.status), str(msg.category), str(msg.msg)))
+            self.slave.log_queue.clear()
+        logs += self.pending_logs
+        self.pending_logs = []
+        worst = max((s for s, _, _ in logs), default=OK)
+        return logs, min(worst, ERROR)  # a slave's message alone never makes the instance unusable
+
+    # --- helpers ---------------------------------------------------------------------
+    def slave_logged_error(self) -> bool:
+        return any(int(msg.status) >= ERROR for msg in self.slave.log_queue)
+
+    def refuse(self, message: str) -> None:
+        """Refuse the call: the slave's own error flag (`fmu.error`) says so too."""
+        hook = getattr(self.slave, "fmi_call_refused", None)
+        if callable(hook):
+            hook(message)
+        raise FmiCallError(message)
+
+    def require(self, allowed: tuple[str, ...], call: str) -> None:
+        if self.mode not in allowed:
+            self.refuse(f"{call} is not allowed in {self.mode} mode (allowed in: {', '.join(allowed)})")
+
+    def step_size(self) -> float:
+        getter = getattr(self.slave, "fmi_step_size", None)
+        if callable(getter):
+            return float(getter())
+        experiment = getattr(self.slave, "default_experiment", None)
+        return float(getattr(experiment, "step_size", math.nan) or math.nan)
+
+    def variable(self, vr: int, kind: str) -> Any:
+        var = self.slave.vars.get(vr)
+        if var is None or type(var).__name__ != kind:
+            raise FmiCallError(f"{vr} is not the value reference of a{'n' if kind[0] in 'IA' else ''} {kind} variable")
+        return var
+
+    def check_settable(self, vrs: tuple, kind: str, call: str) -> None:
+        self.require((INSTANTIATED, INITIALIZATION, STEP), call)
+        for vr in vrs:
+            var = self.variable(vr, kind)
+            causality = getattr(var.causality, "name", str(var.causality))
+            variability = getattr(var.variability, "name", str(var.variability))
+            if var.setter is None or causality not in ("input", "parameter"):
+                raise FmiCallError(f"{call}: variable {var.name!r} (value reference {vr}) cannot be set")
+            if self.mode == STEP and causality == "parameter" and variability != "tunable":
+                raise FmiCallError(f"{call}: {var.name!r} is a {variability} parameter; it cannot be set after initialization")
+
+    # --- lifecycle -------------------------------------------------------------------
+    def instantiate(self, f: _Frame) -> bytes:
+        name, guid, resources, model_identifier = f.str(), f.str(), f.str(), f.str()
+        visible, logging_on = bool(f.u32()), bool(f.u32())
+        self.logging_on = logging_on
+        self.model_identifier = model_identifier
+        if resources not in sys.path:
+            sys.path.insert(0, resources)
+        module_name = (Path(resources) / "slavemodule.txt").read_text().strip()
+        import importlib
+
+        from pythonfmu import Fmi2Slave
+
+        module = importlib.import_module(module_name)
+        candidates = [obj for obj in vars(module).values()
+                      if isinstance(obj, type) and issubclass(obj, Fmi2Slave) and obj.__module__ == module.__name__]
+        named = [c for c in candidates if c.__name__ == model_identifier]
+        if not (named or len(candidates) == 1):
+            raise FmiCallError(f"no slave class {model_identifier!r} in {module_name}")
+        self.slave_class = (named or candidates)[0]
+        self.kwargs = dict(instance_name=name, resources=resources, visible=visible)
+        self.slave = self.slave_class(**self.kwargs)
+        self.mode, self.time, self.start_time = INSTANTIATED, 0.0, 0.0
+        table = b""
+        self.real_vrs = []
+        for vr, var in self.slave.vars.items():
+            if type(var).__name__ != "Real":
+                continue
+            causality = getattr(var.causality, "name", str(var.causality))
+            variability = getattr(var.variability, "name", str(var.variability))
+            flags = 0
+            if var.setter is not None and causality in ("input", "parameter"):
+                flags |= 1
+                if causality == "input" or variability == "tunable":
+                    flags |= 2
+            self.real_vrs.append(vr)
+            table += struct.pack("<IB", vr, flags)
+        return struct.pack("<I", len(self.real_vrs)) + table
+
+    def setup(self, f: _Frame) -> bytes:
+        self.require((INSTANTIATED,), "fmi2SetupExperiment")
+        tol_defined, tol, start, stop_defined, stop = f.u32(), f.f64(), f.f64(), f.u32(), f.f64()
+        if not math.isfinite(start):
+            raise FmiCallError(f"fmi2SetupExperiment: startTime {start!r} is not finite")
+        if stop_defined and not (math.isfinite(stop) and stop >= start):
+            raise FmiCallError(f"fmi2SetupExperiment: stopTime {stop!r} must be finite and >= startTime {start!r}")
+        self.slave.setup_experiment(start, stop if stop_defined else None, tol if tol_defined else None)
+        self.start_time = self.time = float(start)
+        return b""
+
+    def enter_init(self, f: _Frame) -> bytes:
+        self.require((INSTANTIATED,), "fmi2EnterInitializationMode")
+        self.slave.enter_initialization_mode()
+        self.mode = INITIALIZATION
+        return b""
+
+    def exit_init(self, f: _Frame) -> bytes:
+        self.require((INITIALIZATION,), "fmi2ExitInitializationMode")
+        self.slave.exit_initialization_mode()
+        if self.slave_logged_error():
+            raise SlaveReportedError("fmi2ExitInitializationMode failed")
+        self.mode = STEP
+        return b""
+
+    def terminate(self, f: _Frame) -> bytes:
+        self.require((INITIALIZATION, STEP), "fmi2Terminate")  # initialization: after a failed exit
+        self.slave.terminate()
+        self.mode = TERMINATED
+        return b""
+
+    def reset(self, f: _Frame) -> bytes:
+        self.take_logs()
+        self.slave = self.slave_class(**self.kwargs)  # a fresh slave is the instantiated state
+        self.mode, self.time, self.start_time = INSTANTIATED, 0.0, 0.0
+        return b""
+
+    def debug_logging(self, f: _Frame) -> bytes:
+        self.logging_on = bool(f.u32())
+        for _ in range(f.u32()):
+            f.str()
+        return b""
+
+    # --- values ----------------------------------------------------------------------
+    def set_real(self, f: _Frame) -> bytes:
+        n = f.u32()
+        vrs, values = f.array("I", n), f.array("d", n)
+        self.check_settable(vrs, "Real", "fmi2SetReal")
+        self.slave.set_real(list(vrs), list(values))
+        return b""
+
+    def get_real(self, f: _Frame) -> bytes:
+        n = f.u32()
+        vrs = f.array("I", n)
+        for vr in vrs:
+            self.variable(vr, "Real")
+        values = self.slave.get_real(list(vrs))
+        return struct.pack(f"<{n}d", *values)
+
+    def _set_i32(self, f: _Frame, kind: str, call: str, setter: Callable, convert: Callable) -> bytes:
+        n = f.u32()
+        vrs, values = f.array("I", n), f.array("i", n)
+        self.check_settable(vrs, kind, call)
+        setter(list(vrs), [convert(v) for v in values])
+        return b""
+
+    def _get_i32(self, f: _Frame, kind: str, getter: Callable) -> bytes:
+        n = f.u32()
+        vrs = f.array("I", n)
+        for vr in vrs:
+            self.variable(vr, kind)
+        return struct.pack(f"<{n}i", *(int(v) for v in getter(list(vrs))))
+
+    def set_integer(self, f: _Frame) -> bytes:
+        return self._set_i32(f, "Integer", "fmi2SetInteger", self.slave.set_integer, int)
+
+    def get_integer(self, f: _Frame) -> bytes:
+        return self._get_i32(f, "Integer", self.slave.get_integer)
+
+    def set_boolean(self, f: _Frame) -> bytes:
+        return self._set_i32(f, "Boolean", "fmi2SetBoolean", self.slave.set_boolean, bool)
+
+    def get_boolean(self, f: _Frame) -> bytes:
+        return self._get_i32(f, "Boolean", self.slave.get_boolean)
+
+    def set_string(self, f: _Frame) -> bytes:
+        n = f.u32()
+        vrs = f.array("I", n)
+        values = [f.str() for _ in range(n)]
+        self.check_settable(vrs, "String", "fmi2SetString")
+        self.slave.set_string(list(vrs), values)
+        return b""
+
+    def get_string(self, f: _Frame) -> bytes:
+        n = f.u32()
+        vrs = f.array("I", n)
+        for vr in vrs:
+            self.variable(vr, "String")
+        return b"".join(_pack_str(str(v)) for v in self.slave.get_string(list(vrs)))
+
+    # --- stepping --------------------------------------------------------------------
+    def do_step(self, f: _Frame) -> bytes:
+        t, h, _no_set_prior = f.f64(), f.f64(), f.u32()
+        self.require((STEP,), "fmi2DoStep")
+        dt = self.step_size()
+        if not (math.isfinite(h) and h > 0.0):
+            self.refuse(f"fmi2DoStep: communication step size {h!r} must be positive and finite")
+        if math.isfinite(dt) and abs(h - dt) > _STEP_RTOL * dt:
+            self.refuse(f"fmi2DoStep: communication step size {h!r} s differs from the FMU's fixed step "
+                        f"size dt = {dt!r} s (its parameter dt)")
+        if not (math.isfinite(t) and abs(t - self.time) <= _TIME_RTOL * h + 1e-12 * abs(self.time)):
+            self.refuse(f"fmi2DoStep: currentCommunicationPoint {t!r} is not the FMU's time: the FMU state is at "
+                        f"t = {self.time!r}; step from there, or set a state of that time first (fmi2SetFMUstate)")
+        if not self.slave.do_step(t, h):
+            if self.slave_logged_error():
+                raise SlaveReportedError("fmi2DoStep failed")
+            raise FmiCallError(f"fmi2DoStep at t = {t!r} failed; the FMU state is unchanged")
+        self.time = self.time + dt if math.isfinite(dt) else t + h  # no drift from the host's rounding
+        values = self.slave.get_real(self.real_vrs)
+        return struct.pack(f"<{len(values)}d", *values)
+
+    # --- states ----------------------------------------------------------------------
+    def get_state(self, f: _Frame) -> bytes:
+        sid = f.u64()
+        self.states[sid] = (self.mode, self.time, self.slave._get_fmu_state())  # noqa: SLF001
+        return b""
+
+    def set_state(self, f: _Frame) -> bytes:
+        sid = f.u64()
+        if sid not in self.states:
+            raise FmiCallError("fmi2SetFMUstate: unknown state")
+        mode, time, state = self.states[sid]
+        self.slave._set_fmu_state(state)  # noqa: SLF001 - raises (instance unchanged) on a mismatch
+        self.mode, self.time = mode, time
+        return b""
+
+    def free_state(self, f: _Frame) -> bytes:
+        self.states.pop(f.u64(), None)
+        return b""
+
+    def serialize(self, f: _Frame) -> bytes:
+        sid = f.u64()
+        if sid not in self.states:
+            raise FmiCallError("fmi2SerializeFMUstate: unknown state")
+        mode, time, state = self.states[sid]
+        encode = getattr(self.slave, "serialize_state", None)
+        payload = encode(state) if callable(encode) else type(self.slave)._fmu_state_to_bytes(state)  # noqa: SLF001
+        mid = self.model_identifier.encode()
+        head = (STATE_MAGIC + struct.pack("<HH", STATE_VERSION, len(mid)) + mid
+                + struct.pack("<Bd Q".replace(" ", ""), _MODE_CODES[mode], time, len(payload)))
+        body = head + bytes(payload)
+        return body + hashlib.sha256(body).digest()
+
+    def deserialize(self, f: _Frame) -> bytes:
+        sid, size = f.u64(), f.u64()
+        data = f.take(size)
+        mode, time, payload = parse_state_envelope(data, self.model_identifier)
+        decode = getattr(self.slave, "deserialize_state", None)
+        try:
+            state = decode(payload) if callable(decode) else type(self.slave)._fmu_state_from_bytes(payload)  # noqa: SLF001
+        except FmiCallError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - any decoding failure is the bytes' fault
+            raise FmiCallError(f"fmi2DeSerializeFMUstate: the state bytes are not a valid state: {_describe(exc)}") from exc
+        self.states[sid] = (mode, time, state)
+        return b""
+
+
+def parse_state_envelope(data: bytes, model_identifier: str) -> tuple[str, float, bytes]:
+    """(mode, time, slave bytes) of serialized state bytes; FmiCallError names what is wrong."""
+    what = "fmi2DeSerializeFMUstate"
+    if len(data) == 0:
+        raise FmiCallError(f"{what}: empty state bytes")
+    if not data.startswith(STATE_MAGIC):
+        raise FmiCallError(f"{what}: not a flapcosim FMU state (bad magic bytes)")
+    head = len(STATE_MAGIC)
+    if len(data) < head + 4 + _DIGEST:
+        raise FmiCallError(f"{what}: truncated state ({len(data)} bytes)")
+    if hashlib.sha256(data[:-_DIGEST]).digest() != data[-_DIGEST:]:
+        raise FmiCallError(f"{what}: checksum mismatch: the state bytes are damaged or truncated")
+    version, mid_len = struct.unpack_from("<HH", data, head)
+    if version != STATE_VERSION:
+        raise FmiCallError(f"{what}: state format version {version}, this FMU reads version {STATE_VERSION}")
+    pos = head + 4
+    fixed = struct.calcsize("<BdQ")
+    if pos + mid_len + fixed > len(data) - _DIGEST:
+        raise FmiCallError(f"{what}: truncated state header")
+    mid = data[pos:pos + mid_len].decode("utf-8", errors="replace")
+    if mid != model_identifier:
+        raise FmiCallError(f"{what}: this is a state of FMU {mid!r}, not of {model_identifier!r}")
+    mode_code, time, length = struct.unpack_from("<BdQ", data, pos + mid_len)
+    start = pos + mid_len + fixed
+    if mode_code not in _MODES_BY_CODE or not math.isfinite(time) or start + length != len(data) - _DIGEST:
+        raise FmiCallError(f"{what}: inconsistent state header")
+    return _MODES_BY_CODE[mode_code], time, data[start:start + length]
+
+
+_DISPATCH: dict[int, Callable[[Session, _Frame], bytes]] = {
+    OP_INSTANTIATE: Session.instantiate, OP_SETUP: Session.setup, OP_ENTER_INIT: Session.enter_init,
+    OP_EXIT_INIT: Session.exit_init, OP_TERMINATE: Session.terminate, OP_RESET: Session.reset,
+    OP_DEBUG_LOGGING: Session.debug_logging,
+    OP_SET_REAL: Session.set_real, OP_GET_REAL: Session.get_real,
+    OP_SET_INTEGER: Session.set_integer, OP_GET_INTEGER: Session.get_integer,
+    OP_SET_BOOLEAN: Session.set_boolean, OP_GET_BOOLEAN: Session.get_boolean,
+    OP_SET_STRING: Session.set_string, OP_GET_STRING: Session.get_string,
+    OP_DO_STEP: Session.do_step,
+    OP_GET_STATE: Session.get_state, OP_SET_STATE: Session.set_state, OP_FREE_STATE: Session.free_state,
+    OP_SERIALIZE: Session.serialize, OP_DESERIALIZE: Session.deserialize,
+}
+
+
+# ----------------------------------------------------------------- the loop
+def _recv_exact(sock: socket.socket, n: int) -> bytes | None:
+    chunks, left = [], n
+    while left:
+        chunk = sock.recv(min(left, 1 << 20))
+        if not chunk:
+            return None
+        chunks.append(chunk)
+        left -= len(chunk)
+    return b"".join(chunks)
+
+
+def _reply(sock: socket.socket, status: int, logs: list[tuple[int, str, str]], payload: bytes) -> None:
+    parts = [struct.pack("<iI", status, len(logs))]
+    for s, category, message in logs:
+        parts.append(struct.pack("<i", s) + _pack_str(category) + _pack_str(message))
+    parts.append(payload)
+    body = b"".join(parts)
+    sock.sendall(struct.pack("<I", len(body)) + body)
+
+
+def serve(sock: socket.socket) -> int:
+    session = Session()
+    _reply(sock, OK, [], struct.pack("<I", PROTOCOL_VERSION))
+    while True:
+        header = _recv_exact(sock, 8)
+        if header is None:
+            return 0  # the host went away (or freed the instance without OP_FREE)
+        length, op = struct.unpack("<II", header)
+        body = _recv_exact(sock, length - 4) if length > 4 else b""
+        if body is None:
+            return 0
+        if op == OP_FREE:
+            _reply(sock, OK, [], b"")
+            return 0
+        handler = _DISPATCH.get(op)
+        payload, status = b"", OK
+        try:
+            if handler is None:
+                raise FmiCallError(f"unknown request {op}")
+            if session.slave is None and op != OP_INSTANTIATE:
+                raise FmiCallError("the instance was not instantiated")
+            payload = handler(session, _Frame(body))
+        except SlaveReportedError:
+            status = ERROR
+        except FmiCallError as exc:
+            session.log(ERROR, str(exc))
+            status = ERROR
+        except Exception as exc:  # noqa: BLE001 - a slave's exception is an error of that call
+            session.log(ERROR, f"{_describe(exc)}\n{''.join(traceback.format_tb(exc.__traceback__)[-3:])}")
+            status = ERROR
+        logs, worst = session.take_logs()
+        if status == OK and worst >= ERROR:
+            status = ERROR  # e.g. a slave that logged an error without raising
+        elif status == OK:
+            status = worst
+        if status >= ERROR:
+            payload = b""
+        if not session.logging_on:
+            logs = [entry for entry in logs if entry[0] != OK]
+        _reply(sock, status, logs, payload)
+
+
+def main(argv: list[str]) -> int:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C belongs to the host
+    fd = int(argv[1]) if len(argv) > 1 else 3
+    try:
+        os.closerange(fd + 1, 1024)  # whatever else the host had open and inheritable
+    except OSError:
+        pass
+    runtime = Path(sys.prefix)
+    try:
+        configure_numba_cache(runtime)
+    except Exception as exc:  # noqa: BLE001 - a cache problem must not stop the FMU
+        print(f"flapcosim FMU worker: numba cache not configured: {_describe(exc)}", file=sys.stderr)
+    sock = socket.socket(fileno=fd)
+    try:
+        return serve(sock)
+    except (BrokenPipeError, ConnectionResetError):
+        return 0
+    finally:
+        sock.close()
+
+
+if __name__ == "__main__":
+    # os._exit: no interpreter teardown work once the host is gone.
+    code = main(sys.argv)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
