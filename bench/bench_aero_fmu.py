@@ -71,6 +71,10 @@ def build(folder: Path, nc: int, ns: int) -> tuple[Path, Path]:
     return out / "flapcosim_aero.fmu", vehicle
 
 
+def md_vr(md, name: str) -> int:
+    return next(v.valueReference for v in md.modelVariables if v.name == name)
+
+
 def median_us(samples: list[float]) -> float:
     return 1e6 * statistics.median(samples)
 
@@ -108,41 +112,24 @@ def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[
     ref = step(model, snap, x_trial)[1].vector()
     assert np.array_equal(np.array(fmu.getReal(LOAD_VRS)), ref)
 
-    # The FMU runs in this interpreter and looks `solver.step` up at each doStep, so a
-    # timing shim around it splits every FMU cycle into the core step and the FMI
-    # layer around it, sample by sample: robust against background load.
-    import flapcosim.aerodynamics.solver as solver_module
-
-    inner: list[float] = []
-    original = solver_module.step
+    # The FMU runs in a worker process: its FMI layer is the cycle minus the core step.
+    # Samples are interleaved with the in-process step, so load hits both alike.
     clock = time.perf_counter
-
-    def timed_step(*a):
-        t0 = clock()
-        result = original(*a)
-        inner.append(clock() - t0)
-        return result
-
-    s_inproc, s_fmu, s_layer, s_wrap, s_getfree, s_cold, s_transport = [], [], [], [], [], [], []
+    s_inproc, s_fmu, s_wrap, s_getfree, s_rtt, s_cold, s_transport = [], [], [], [], [], [], []
+    ring_count_vr = [md_vr(md, "wake.ring_count")]
     for _ in range(repeats):
         t0 = clock()
         step(model, snap, x_trial)
         s_inproc.append(clock() - t0)
 
-        solver_module.step = timed_step
-        try:
-            t0 = clock()
-            fmu.setFMUstate(saved)
-            fmu.setReal(STATE_VRS, inputs)
-            fmu.doStep(t_n, DT)
-            fmu.getReal(LOAD_VRS)
-            extra = fmu.getFMUstate()  # once per step in a master, counted per trial here
-            fmu.freeFMUstate(extra)
-            total = clock() - t0
-        finally:
-            solver_module.step = original
-        s_fmu.append(total)
-        s_layer.append(total - inner.pop())
+        t0 = clock()
+        fmu.setFMUstate(saved)
+        fmu.setReal(STATE_VRS, inputs)
+        fmu.doStep(t_n, DT)
+        fmu.getReal(LOAD_VRS)
+        extra = fmu.getFMUstate()  # once per step in a master, counted per trial here
+        fmu.freeFMUstate(extra)
+        s_fmu.append(clock() - t0)
 
         t0 = clock()  # the wrapper calls alone (no doStep)
         fmu.setFMUstate(saved)
@@ -155,6 +142,10 @@ def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[
         fmu.freeFMUstate(extra)
         s_getfree.append(clock() - t0)
 
+        t0 = clock()  # one bare round trip to the worker
+        fmu.getInteger(ring_count_vr)
+        s_rtt.append(clock() - t0)
+
         cold = dataclasses.replace(snap, _cache={})  # same snapshot, transport not computed yet
         t0 = clock()
         step(model, cold, x_trial)
@@ -164,6 +155,7 @@ def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[
         t0 = clock()
         induced_transport(model, cold)
         s_transport.append(clock() - t0)
+    s_layer = [f - i for f, i in zip(s_fmu, s_inproc)]
     fmu.freeFMUstate(saved)
     fmu.terminate()
     fmu.freeInstance()
@@ -172,7 +164,7 @@ def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[
         "inproc_min": 1e6 * min(s_inproc),
         "fmu": median_us(s_fmu),
         "layer": median_us(s_layer),
-        "layer_max": 1e6 * max(s_layer),
+        "rtt": median_us(s_rtt),
         "wrap": median_us(s_wrap),
         "getfree": median_us(s_getfree),
         "cold": median_us(s_cold),
@@ -182,6 +174,48 @@ def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[
         "panels": model.panel_count,
         "wake_rings": snap.wake_ring_count,
     }
+
+
+def _first_step(fmu_path: Path, home: Path, unpack_to: Path) -> tuple[float, float]:
+    """(unzip s, instantiate-to-first-step s) for one fresh unpack, in a fresh host process."""
+    code = f"""
+import sys, time, zipfile
+t0 = time.perf_counter()
+zipfile.ZipFile({str(fmu_path)!r}).extractall({str(unpack_to)!r})
+t1 = time.perf_counter()
+from fmpy import instantiate_fmu, read_model_description
+md = read_model_description({str(unpack_to)!r})
+fmu = instantiate_fmu({str(unpack_to)!r}, md)
+fmu.setupExperiment(startTime=0.0)
+fmu.enterInitializationMode()
+fmu.setReal([6], [8.0])
+fmu.exitInitializationMode()
+fmu.setReal([6], [8.0])
+fmu.doStep(0.0, md.defaultExperiment.stepSize)
+t2 = time.perf_counter()
+fmu.terminate(); fmu.freeInstance()
+print(t1 - t0, t2 - t1)
+"""
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(home)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    unzip_s, first_s = map(float, out.stdout.split())
+    return unzip_s, first_s
+
+
+def first_step_times(folder: Path) -> None:
+    """Time to the first step of the default aero FMU: a new user (empty HOME), then again."""
+    fmu_path = Path(__file__).resolve().parents[1] / "build" / "flapcosim_aero.fmu"
+    if not fmu_path.is_file():
+        print("\n(time to first step: build/flapcosim_aero.fmu missing; run make fmus)")
+        return
+    home = folder / "home"
+    home.mkdir()
+    print(f"\ntime to the first step, build/flapcosim_aero.fmu ({fmu_path.stat().st_size / 2**20:.0f} MiB), "
+          "each run a fresh unpack in a new host process")
+    for label in ("cold: first run on this machine (empty HOME: kernel cache seeded from the FMU)",
+                  "warm: second run, new unpack folder", "warm: third run, new unpack folder"):
+        unzip_s, first_s = _first_step(fmu_path, home, folder / f"unpack_{len(list(folder.glob('unpack_*')))}")
+        print(f"  {label:<80s} unzip {unzip_s:5.2f} s, instantiate to first step {first_s:5.2f} s")
 
 
 def main() -> int:
@@ -203,8 +237,9 @@ def main() -> int:
                 ("in-process step, transport cached", base, f"1.000  (best {r['inproc_min']:.0f} us)"),
                 ("FMU trial cycle: set-state, set(12), doStep, get(6), get+free state", r["fmu"],
                  f"{r['fmu'] / base:.3f}"),
-                ("  FMI layer in that cycle (cycle - core step, per sample)", r["layer"],
-                 f"{r['layer'] / base:.2%} of a step (worst sample {r['layer_max']:.0f} us)"),
+                ("  FMI layer in that cycle (cycle - in-process step, per sample pair)", r["layer"],
+                 f"{r['layer'] / base:.2%} of a step"),
+                ("  one round trip to the worker process (getInteger)", r["rtt"], f"{r['rtt'] / base:.3%}"),
                 ("  set-state + set(12) + get(6) alone", r["wrap"], f"{r['wrap'] / base:.3%}"),
                 ("  get-state + free alone", r["getfree"], f"{r['getfree'] / base:.3%}"),
                 ("trial step, transport NOT cached", r["cold"],
@@ -214,10 +249,10 @@ def main() -> int:
             )
             for label, value, ratio in rows_out:
                 print(f"  {label:<70s} {value:10.1f}  {ratio}")
+        first_step_times(Path(tmp))
     sys.stdout.flush()
-    # pythonfmu's export library can abort at interpreter exit (shared notes)
-    os._exit(0)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -67,6 +67,9 @@ enum {
 #define FREE_TIMEOUT_MS 10000
 #define INSTANCE_MAGIC 0x464c4150u /* 'FLAP' */
 #define MAX_FRAME (1u << 31)
+/* Replies of pipelined calls left unread at most: the socket buffers must hold them,
+   or worker and library would both block in send() (a deadlock). */
+#define MAX_PENDING 32u
 
 /* ------------------------------------------------------------------ buffers */
 typedef struct { unsigned char *data; size_t len, cap; int failed; } Buf;
@@ -328,6 +331,7 @@ static fmi2Status call_deferred(Instance *in, uint32_t op, const Buf *body, cons
         log_msg(in, fmi2Error, "logStatusError", "%s: the instance is unusable after a fatal error", what);
         return fmi2Error;
     }
+    if (in->pending >= MAX_PENDING && drain_pending(in) != 0) { mark_fatal(in, what); return fmi2Fatal; }
     if (send_request(in, op, body) != 0) { mark_fatal(in, what); return fmi2Fatal; }
     in->pending++;
     return fmi2OK;

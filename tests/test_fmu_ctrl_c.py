@@ -1,0 +1,60 @@
+"""Ctrl-C during a run through both FMUs ends exactly as in process: exit 130, status
+"interrupted", every row kept, the plots written, and no worker process left behind."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from flapcosim_runner.results import read_time_history
+
+REPO = Path(__file__).resolve().parents[1]
+BUILD = REPO / "build"
+
+
+def _children_of(pid: int) -> set[int]:
+    found = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            found |= {int(p) for p in (task / "children").read_text().split()}
+        except OSError:
+            pass
+    return found
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (BUILD / "flapcosim_aero.fmu").is_file(), reason="run `make fmus` first")
+def test_ctrl_c_during_an_fmu_run(tmp_path: Path) -> None:
+    out = tmp_path / "interrupted"
+    env = dict(os.environ, FLAPCOSIM_FMU_DIR=str(BUILD))
+    # A terminal's Ctrl-C goes to its whole foreground process group: start the run as
+    # the leader of a group of its own and signal that group.
+    process = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from flapcosim_runner.cli import main; sys.exit(main())", "run",
+         str(REPO / "models" / "default_flapper.toml"), "--out", str(out), "--duration", "10.0", "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+    history = out / "time_history.csv"
+    deadline = time.monotonic() + 400
+    while time.monotonic() < deadline and process.poll() is None:
+        if history.is_file() and len(history.read_text().splitlines()) >= 6:  # header, t0, 4 steps
+            break
+        time.sleep(0.05)
+    workers = _children_of(process.pid)
+    assert len(workers) == 2, "one worker process per FMU instance"
+    os.killpg(process.pid, signal.SIGINT)
+    _, err = process.communicate(timeout=300)
+    assert process.returncode == 130, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted", summary["message"]
+    data = read_time_history(out)
+    assert summary["steps_done"] == len(data["step"]) - 1 >= 4
+    assert sorted(p.name for p in out.glob("*.png")), "the plots are written after an interrupt too"
+    assert "Fatal" not in err and "Segmentation" not in err
+    for pid in workers:
+        assert not Path(f"/proc/{pid}").exists() or "Z" in Path(f"/proc/{pid}/stat").read_text().split()[2]
