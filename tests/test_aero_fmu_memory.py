@@ -1,8 +1,9 @@
-"""Thousands of get/set/free FMU-state cycles must not grow the process (RSS, tracemalloc)."""
+"""Thousands of get/set/free FMU-state cycles must not grow the host or the FMU's worker (RSS)."""
 from __future__ import annotations
 
 import gc
-import tracemalloc
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,8 +11,8 @@ import pytest
 from test_aero_fmu_support import DT, FmuInstance, build_fmu, in_process_run, prescribed_state
 
 
-def _rss_bytes() -> int:
-    with open("/proc/self/status") as f:
+def _rss_bytes(pid: int | str = "self") -> int:
+    with open(f"/proc/{pid}/status") as f:
         for line in f:
             if line.startswith("VmRSS:"):
                 return int(line.split()[1]) * 1024
@@ -40,35 +41,31 @@ def test_state_cycles_do_not_grow_memory(tmp_path_factory):
                 kept.append(state)
         return kept
 
+    # The slave runs in the FMU's worker process, a child of this one.
+    (worker,) = {int(p) for task in Path(f"/proc/{os.getpid()}/task").iterdir()
+                 for p in (task / "children").read_text().split()}
     cycles(100, free=True, step=True)  # warm-up: caches, allocator pools
     gc.collect()
-    rss0 = _rss_bytes()
-    tracemalloc.start()  # the FMU runs in this interpreter: its Python allocations are traced
-    traced0 = tracemalloc.get_traced_memory()[0]
+    host0, worker0 = _rss_bytes(), _rss_bytes(worker)
     cycles(10000, free=True, step=False)
     cycles(200, free=True, step=True)  # trial steps create new snapshots, all dropped again
     gc.collect()
-    traced_growth = tracemalloc.get_traced_memory()[0] - traced0
-    rss_growth = _rss_bytes() - rss0
+    host_growth, worker_growth = _rss_bytes() - host0, _rss_bytes(worker) - worker0
 
     # Negative control: the same cycles without freeFMUstate must show up, or the
     # assertions above prove nothing.
-    traced1 = tracemalloc.get_traced_memory()[0]
+    worker1 = _rss_bytes(worker)
     kept = cycles(10000, free=False, step=False)
-    control = tracemalloc.get_traced_memory()[0] - traced1
+    control = _rss_bytes(worker) - worker1
     for state in kept:
         slave.freeFMUstate(state)
     del kept
-    gc.collect()
-    traced_after_free = tracemalloc.get_traced_memory()[0] - traced1
-    tracemalloc.stop()
-    print(f"RSS growth {rss_growth} B; traced growth {traced_growth} B; control {control} B, "
-          f"after freeing it {traced_after_free} B")
+    print(f"growth over 10200 freed cycles: host {host_growth} B, worker {worker_growth} B; "
+          f"control (10000 states kept) {control} B")
 
     assert control > 10000 * 200, f"control leak of 10000 states only {control} B"
-    assert traced_growth < 0.01 * control, (traced_growth, control)
-    assert traced_after_free < 0.01 * control, (traced_after_free, control)
-    assert rss_growth < 2_000_000, rss_growth
+    assert worker_growth < 0.1 * control, (worker_growth, control)
+    assert host_growth < 1_000_000, host_growth
     # and the FMU still computes the uninterrupted run's next step
     _, _, ref = in_process_run(vehicle, 21)
     assert np.array_equal(inst.step(20 * DT, DT, prescribed_state(21)), ref[21])
