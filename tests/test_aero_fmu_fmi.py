@@ -569,6 +569,8 @@ inst.initialize(prescribed_state(0))
 inst.step(0.0, DT, prescribed_state(1))
 try:
     if case == "other dt":
+        inst.slave.deSerializeFMUstate(other.slave.serializeFMUstate(foreign))
+    elif case == "foreign handle":
         inst.slave.setFMUstate(foreign)
     else:
         own = inst.slave.getFMUstate()
@@ -579,7 +581,7 @@ try:
 except FMICallException as exc:
     out["status"] = exc.status
 out["errors"] = inst.errors()
-if case == "other dt":
+if case != "flipped byte":
     out["dt"] = inst.real("dt")
     _, _, ref = in_process_run(vehicle, 2)
     out["next_step_identical"] = bool(np.array_equal(inst.step(DT, DT, prescribed_state(2)), ref[2]))
@@ -589,6 +591,7 @@ os._exit(0)  # pythonfmu 0.7 may abort at unload (README)
 
 
 @pytest.mark.parametrize("case, message", [("other dt", f"model fingerprint differs: dt {2 * DT!r} vs {DT!r}"),
+                                           ("foreign handle", "not a live state of this instance"),
                                            ("flipped byte", "checksum mismatch")])
 def test_a_state_of_another_dt_or_with_a_flipped_byte_is_refused(aero_fmu, case, message):
     """Issue 12: a state taken with another dt used to change this instance's dt silently,
@@ -602,5 +605,5 @@ def test_a_state_of_another_dt_or_with_a_flipped_byte_is_refused(aero_fmu, case,
     out = json.loads(result.stdout.strip().splitlines()[-1])
     assert out["status"] >= FMI2_ERROR
     assert any(message in m for m in out["errors"]), out["errors"]
-    if case == "other dt":
+    if case != "flipped byte":
         assert out["dt"] == DT and out["next_step_identical"]

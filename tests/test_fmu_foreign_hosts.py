@@ -152,6 +152,12 @@ int main(int argc, char **argv) {
 """
 
 
+def _report(result: subprocess.CompletedProcess) -> dict:
+    lines = [line for line in result.stdout.splitlines() if line.startswith("REPORT ")]
+    assert lines, f"no report (exit status {result.returncode}):\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}"
+    return json.loads(lines[-1][len("REPORT "):])
+
+
 def _resource_uri(folder: Path, form: str) -> str:
     resources = (folder / "resources").resolve()
     encoded = resources.as_uri()  # file:///…, percent-encoded
@@ -198,8 +204,8 @@ def test_every_fmu_in_a_c_host_with_every_uri_form(name, form, tmp_path):
     folder = unpack(fmu, tmp_path)
     host = compile_c(GENERIC_HOST, tmp_path, "generic_host")
     library = folder / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
-    h = md.defaultExperiment.stepSize
-    argv, _ = empty_env_command([str(host), str(library), _resource_uri(folder, form), md.guid, str(h), "3",
+    h = float(md.defaultExperiment.stepSize)
+    argv, _ = empty_env_command([str(host), str(library), _resource_uri(folder, form), md.guid, repr(h), "3",
                                  *map(str, _outputs(md))], tmp_path)
     result = subprocess.run(argv, capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert result.returncode == 0, result.stdout + result.stderr
@@ -252,19 +258,20 @@ MIXED_HOST = textwrap.dedent("""
     workers = [int(p) for p in open(f"/proc/{os.getpid()}/task/{os.getpid()}/children").read().split()]
     maps = {pid: open(f"/proc/{pid}/maps").read() for pid in workers}
     t, out = 0.0, []
+    h_aero, h_body = float(aero_md.defaultExperiment.stepSize), float(body_md.defaultExperiment.stepSize)
     for n in range(3):
-        aero.doStep(t, aero_md.defaultExperiment.stepSize)
-        body.doStep(n * body_md.defaultExperiment.stepSize, body_md.defaultExperiment.stepSize)
+        aero.doStep(t, h_aero)
+        body.doStep(n * h_body, h_body)
         doubler.setReal([dvr["x"]], [n + 0.5])
         doubler.doStep(t, 1e-3)
         out.append([aero.getReal([aero_vr["load.F[3]"]])[0], body.getReal([body_vr["state.v[3]"]])[0],
                     doubler.getReal([dvr["y"]])[0]])
-        t += aero_md.defaultExperiment.stepSize
+        t += h_aero
     for fmu in (aero, body, doubler):
         fmu.terminate()
         fmu.freeInstance()
     own = [m for m in sys.modules if m.startswith("flapcosim")]
-    print(json.dumps({"out": out, "host_numpy": host_numpy.__file__, "maps": maps, "own": own}))
+    print("REPORT " + json.dumps({"out": out, "host_numpy": host_numpy.__file__, "maps": maps, "own": own}), flush=True)
 """)
 
 DOUBLER = textwrap.dedent("""
@@ -299,7 +306,7 @@ def test_two_of_our_fmus_and_a_classic_pythonfmu_fmu_in_one_python_host(tmp_path
                             capture_output=True, text=True, timeout=600, cwd=tmp_path)
     # The classic pythonfmu FMU can abort its host at exit (pythonfmu's own teardown);
     # the JSON line is printed before that, and it is what is checked here.
-    report = json.loads(result.stdout.strip().splitlines()[-1])
+    report = _report(result)
     out = np.array(report["out"])
     assert np.all(np.isfinite(out)) and np.all(out[:, 0] != 0.0)
     assert list(out[:, 2]) == [1.0, 3.0, 5.0]  # the classic FMU computed in the host's interpreter
@@ -344,7 +351,8 @@ LIBCOSIM_HOST = textwrap.dedent("""
     execution.step(step_count=steps)
     loads = observer.last_real_values(aero, [a[f"load.F[{k}]"] for k in (1, 2, 3)])
     state = observer.last_real_values(body, [b[f"state.p[{k}]"] for k in (1, 2, 3)] + [b["state.v[1]"]])
-    print(json.dumps({"time": execution.status().current_time * 1e-9, "loads": loads, "state": state}))
+    print("REPORT " + json.dumps({"time": execution.status().current_time * 1e-9, "loads": loads, "state": state}),
+          flush=True)
 """)
 
 
@@ -358,7 +366,7 @@ def test_libcosim_couples_the_aero_fmu_to_the_mujoco_body(tmp_path):
                              str(BUILD / "flapcosim_mujoco_body.fmu"), repr(dt), str(steps)],
                             capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert result.returncode == 0, result.stdout + result.stderr
-    report = json.loads(result.stdout.strip().splitlines()[-1])
+    report = _report(result)
     assert report["time"] == pytest.approx(steps * dt)
     assert np.all(np.isfinite(report["loads"])) and abs(report["loads"][2]) > 0.0
     x, _, z, u = report["state"]

@@ -65,7 +65,6 @@ enum {
 #define WORKER_MODULE "flapcosim.slaves.fmi_worker"
 #define HELLO_TIMEOUT_MS 300000
 #define FREE_TIMEOUT_MS 10000
-#define INSTANCE_MAGIC 0x464c4150u /* 'FLAP' */
 #define MAX_FRAME (1u << 31)
 /* Replies of pipelined calls left unread at most: the socket buffers must hold them,
    or worker and library would both block in send() (a deadlock). */
@@ -120,13 +119,16 @@ static char *rd_str(Reader *r) {
 }
 
 /* ------------------------------------------------------------ the instance */
+/* Instances and FMU states are handed to the host as numbers from one process-wide
+   counter, never as addresses: a freed or foreign handle can never alias a live one
+   (as a reused malloc address would), and nothing the host passes is dereferenced. */
 typedef struct StateHandle {
     uint64_t id;
     struct StateHandle *next;
 } StateHandle;
 
 typedef struct Instance {
-    uint32_t magic;
+    uint64_t handle;
     pthread_mutex_t lock;
     char *name;
     fmi2CallbackLogger logger;
@@ -140,7 +142,6 @@ typedef struct Instance {
     int deferred_status;       /* worst status among pipelined calls since the last sync */
     char *deferred_message;
     StateHandle *states;
-    uint64_t next_state_id;
     /* Real variables: value references, settable flags and a cache of the values the
        worker sent after its last doStep (valid until anything else touches the slave). */
     uint32_t n_real;
@@ -160,6 +161,15 @@ enum { MODE_INSTANTIATED = 0, MODE_INIT = 1, MODE_STEP = 2, MODE_TERMINATED = 3 
 
 static pthread_mutex_t g_registry_lock = PTHREAD_MUTEX_INITIALIZER;
 static Instance *g_instances = NULL;
+static uint64_t g_next_handle = 1;
+
+static uint64_t new_handle(void) {
+    pthread_mutex_lock(&g_registry_lock);
+    uint64_t h = g_next_handle++;
+    pthread_mutex_unlock(&g_registry_lock);
+    return h;
+}
+#define AS_HANDLE(id) ((void *)(uintptr_t)(id))
 
 /* The instance `c` if it is one of ours and alive, locked; NULL otherwise. */
 static Instance *acquire(fmi2Component c) {
@@ -167,7 +177,7 @@ static Instance *acquire(fmi2Component c) {
     pthread_mutex_lock(&g_registry_lock);
     Instance *found = NULL;
     for (Instance *i = g_instances; i; i = i->next)
-        if ((void *)i == c) { found = i; break; }
+        if (AS_HANDLE(i->handle) == c) { found = i; break; }
     if (found) pthread_mutex_lock(&found->lock);
     pthread_mutex_unlock(&g_registry_lock);
     return found;
@@ -592,7 +602,6 @@ static void destroy(Instance *in) {
     free(in->serial);
     free(in->real_vr); free(in->real_flags); free(in->real_cache);
     free(in->name);
-    in->magic = 0;
     pthread_mutex_destroy(&in->lock);
     free(in);
 }
@@ -606,14 +615,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               fmi2Boolean visible, fmi2Boolean loggingOn) {
     Instance *in = calloc(1, sizeof *in);
     if (!in) return NULL;
-    in->magic = INSTANCE_MAGIC;
     pthread_mutex_init(&in->lock, NULL);
     in->sock = -1;
     in->pid = -1;
     in->name = strdup(instanceName ? instanceName : "");
     if (functions) { in->logger = functions->logger; in->env = functions->componentEnvironment; }
     in->logging_on = loggingOn ? 1 : 0;
-    in->next_state_id = 1;
     if (!in->name) { destroy(in); return NULL; }
     if (fmuType != fmi2CoSimulation) {
         log_msg(in, fmi2Error, "logStatusError", "fmi2Instantiate: this FMU supports co-simulation only");
@@ -683,11 +690,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         destroy(in);
         return NULL;
     }
+    in->handle = new_handle();
     pthread_mutex_lock(&g_registry_lock);
     in->next = g_instances;
     g_instances = in;
     pthread_mutex_unlock(&g_registry_lock);
-    return in;
+    return AS_HANDLE(in->handle);
 }
 
 void fmi2FreeInstance(fmi2Component c) {
@@ -695,7 +703,7 @@ void fmi2FreeInstance(fmi2Component c) {
     pthread_mutex_lock(&g_registry_lock);
     Instance **link = &g_instances, *in = NULL;
     for (; *link; link = &(*link)->next)
-        if ((void *)*link == c) { in = *link; *link = in->next; break; }
+        if (AS_HANDLE((*link)->handle) == c) { in = *link; *link = in->next; break; }
     pthread_mutex_unlock(&g_registry_lock);
     if (!in) return; /* not ours, or freed already: nothing to do, nothing touched */
     pthread_mutex_lock(&in->lock);
@@ -1000,7 +1008,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 static StateHandle *find_state(Instance *in, const void *handle) {
     if (handle == NULL) return NULL;
     for (StateHandle *s = in->states; s; s = s->next)
-        if ((const void *)s == handle) return s;
+        if (AS_HANDLE(s->id) == handle) return s;
     return NULL;
 }
 
@@ -1024,7 +1032,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     } else {
         h = calloc(1, sizeof *h);
         if (!h) LEAVE(fmi2Error);
-        h->id = in->next_state_id++;
+        h->id = new_handle();
         fresh = 1;
     }
     Buf body = { 0 };
@@ -1033,7 +1041,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     buf_free(&body);
     if (in->serial_id == h->id) in->serial_id = 0;
     if (s > fmi2Warning) { if (fresh) free(h); LEAVE(s); }
-    if (fresh) { h->next = in->states; in->states = h; *FMUstate = h; }
+    if (fresh) { h->next = in->states; in->states = h; *FMUstate = AS_HANDLE(h->id); }
     LEAVE(s);
 }
 
@@ -1141,7 +1149,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     } else {
         h = calloc(1, sizeof *h);
         if (!h) LEAVE(fmi2Error);
-        h->id = in->next_state_id++;
+        h->id = new_handle();
         fresh = 1;
     }
     Buf body = { 0 };
@@ -1152,6 +1160,6 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     buf_free(&body);
     if (in->serial_id == h->id) in->serial_id = 0;
     if (s > fmi2Warning) { if (fresh) free(h); LEAVE(s); }
-    if (fresh) { h->next = in->states; in->states = h; *FMUstate = h; }
+    if (fresh) { h->next = in->states; in->states = h; *FMUstate = AS_HANDLE(h->id); }
     LEAVE(s);
 }

@@ -166,6 +166,7 @@ class Session:
         self.mode = INSTANTIATED
         self.time = 0.0
         self.start_time = 0.0
+        self.stop_time: float | None = None
         self.logging_on = False
         self.states: dict[int, tuple[str, float, Any]] = {}
         self.real_vrs: list[int] = []
@@ -202,7 +203,7 @@ class Session:
 
     def require(self, allowed: tuple[str, ...], call: str) -> None:
         if self.mode not in allowed:
-            self.refuse(f"{call} is not allowed in {self.mode} mode (allowed in: {', '.join(allowed)})")
+            raise FmiCallError(f"{call} is not allowed in {self.mode} mode (allowed in: {', '.join(allowed)})")
 
     def step_size(self) -> float:
         getter = getattr(self.slave, "fmi_step_size", None)
@@ -276,6 +277,7 @@ class Session:
             raise FmiCallError(f"fmi2SetupExperiment: stopTime {stop!r} must be finite and >= startTime {start!r}")
         self.slave.setup_experiment(start, stop if stop_defined else None, tol if tol_defined else None)
         self.start_time = self.time = float(start)
+        self.stop_time = float(stop) if stop_defined else None
         return b""
 
     def enter_init(self, f: _Frame) -> bytes:
@@ -301,7 +303,7 @@ class Session:
     def reset(self, f: _Frame) -> bytes:
         self.take_logs()
         self.slave = self.slave_class(**self.kwargs)  # a fresh slave is the instantiated state
-        self.mode, self.time, self.start_time = INSTANTIATED, 0.0, 0.0
+        self.mode, self.time, self.start_time, self.stop_time = INSTANTIATED, 0.0, 0.0, None
         return b""
 
     def debug_logging(self, f: _Frame) -> bytes:
@@ -318,7 +320,11 @@ class Session:
         self.slave.set_real(list(vrs), list(values))
         return b""
 
+    def require_readable(self, call: str) -> None:
+        self.require((INITIALIZATION, STEP, TERMINATED), call)
+
     def get_real(self, f: _Frame) -> bytes:
+        self.require_readable("fmi2GetReal")
         n = f.u32()
         vrs = f.array("I", n)
         for vr in vrs:
@@ -334,6 +340,7 @@ class Session:
         return b""
 
     def _get_i32(self, f: _Frame, kind: str, getter: Callable) -> bytes:
+        self.require_readable(f"fmi2Get{kind}")
         n = f.u32()
         vrs = f.array("I", n)
         for vr in vrs:
@@ -361,6 +368,7 @@ class Session:
         return b""
 
     def get_string(self, f: _Frame) -> bytes:
+        self.require_readable("fmi2GetString")
         n = f.u32()
         vrs = f.array("I", n)
         for vr in vrs:
@@ -370,7 +378,8 @@ class Session:
     # --- stepping --------------------------------------------------------------------
     def do_step(self, f: _Frame) -> bytes:
         t, h, _no_set_prior = f.f64(), f.f64(), f.u32()
-        self.require((STEP,), "fmi2DoStep")
+        if self.mode != STEP:
+            self.refuse(f"fmi2DoStep is not allowed in {self.mode} mode (allowed in: step)")
         dt = self.step_size()
         if not (math.isfinite(h) and h > 0.0):
             self.refuse(f"fmi2DoStep: communication step size {h!r} must be positive and finite")
@@ -380,6 +389,9 @@ class Session:
         if not (math.isfinite(t) and abs(t - self.time) <= _TIME_RTOL * h + 1e-12 * abs(self.time)):
             self.refuse(f"fmi2DoStep: currentCommunicationPoint {t!r} is not the FMU's time: the FMU state is at "
                         f"t = {self.time!r}; step from there, or set a state of that time first (fmi2SetFMUstate)")
+        if self.stop_time is not None and t + h > self.stop_time + _TIME_RTOL * h:
+            self.refuse(f"fmi2DoStep: a step to t = {t + h!r} goes past the stopTime {self.stop_time!r} "
+                        "given to fmi2SetupExperiment")
         if not self.slave.do_step(t, h):
             if self.slave_logged_error():
                 raise SlaveReportedError("fmi2DoStep failed")
