@@ -25,6 +25,7 @@ def _build_python_structure(model_identifier: str) -> Callable[[Path], Path]:
 
         return build_python_fmu(model_identifier, outdir)
 
+    build.model_identifier = model_identifier  # type: ignore[attr-defined]
     return build
 
 
@@ -34,11 +35,14 @@ def _build_aero(outdir: Path) -> Path:
     return build_aero_fmu(outdir)
 
 
+_build_aero.model_identifier = "flapcosim_aero"  # type: ignore[attr-defined]
+
+
 @dataclass(frozen=True)
 class ProbeTarget:
     model_identifier: str
     build: Callable[[Path], Path]
-    # False: listed but not yet run; `not_included_reason` says why and who switches it on.
+    # False: listed but not run; `not_included_reason` says why (shown as a skip).
     included: bool
     not_included_reason: str = ""
     # Real inputs by name, set before every step; inputs not named keep their start value.
@@ -49,8 +53,20 @@ class ProbeTarget:
     other_model_dt: float | None = None
 
 
-NOT_YET = ("not yet included: the lead switches this FMU on (included=True in tests/fmi2_probe_targets.py) "
-           "once its native layer passes the issue 12 scenarios")
+REPO_BUILD = Path(__file__).resolve().parents[1] / "build"
+
+
+def _prebuilt_or(build: Callable[[Path], Path]) -> Callable[[Path], Path]:
+    """The FMU `make fmus` built (make test builds them first), else a fresh build: the
+    Python FMUs carry a runtime of ~300 MB, so one build per session is plenty."""
+    def get(outdir: Path) -> Path:
+        name = getattr(build, "model_identifier", None)
+        for candidate in ([REPO_BUILD / f"{name}.fmu"] if name else []):
+            if candidate.is_file():
+                return candidate
+        return build(outdir)
+
+    return get
 
 TARGETS: tuple[ProbeTarget, ...] = (
     ProbeTarget(
@@ -60,11 +76,14 @@ TARGETS: tuple[ProbeTarget, ...] = (
                 "load.M[1]": 0.02, "load.M[2]": -0.05, "load.M[3]": 0.03},
         other_model={"dt": 0.02}, other_model_dt=0.02,
     ),
-    ProbeTarget("flapcosim_mujoco_body", _build_python_structure("flapcosim_mujoco_body"), included=False,
-                not_included_reason=NOT_YET, other_model={"dt": 0.02}, other_model_dt=0.02),
-    ProbeTarget("flapcosim_gimbal_rig", _build_python_structure("flapcosim_gimbal_rig"), included=False,
-                not_included_reason=NOT_YET, other_model={"dt": 0.02}, other_model_dt=0.02),
-    ProbeTarget("flapcosim_aero", _build_aero, included=False, not_included_reason=NOT_YET),
+    ProbeTarget("flapcosim_mujoco_body", _prebuilt_or(_build_python_structure("flapcosim_mujoco_body")),
+                included=True, inputs={"load.F[3]": -5.0, "load.M[2]": 0.01},
+                other_model={"dt": 0.02}, other_model_dt=0.02),
+    ProbeTarget("flapcosim_gimbal_rig", _prebuilt_or(_build_python_structure("flapcosim_gimbal_rig")),
+                included=True, inputs={"load.M[1]": 0.01, "load.M[2]": -0.02},
+                other_model={"dt": 0.02}, other_model_dt=0.02),
+    ProbeTarget("flapcosim_aero", _prebuilt_or(_build_aero), included=True, inputs={"state.v[1]": 8.0},
+                other_model={"dt": 0.002}, other_model_dt=0.002),
 )
 
 

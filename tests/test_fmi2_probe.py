@@ -113,12 +113,13 @@ def assert_passed(scenario: str, rc: int, stdout: str, stderr: str) -> None:
 @pytest.mark.parametrize("target, scenario", [_param(t, s) for t in TARGETS for s in SINGLE_FMU_SCENARIOS])
 def test_probe_scenario(probe, unpacked, tmp_path, target, scenario):
     first, _ = unpacked(target)
-    rc, stdout, stderr = run_probe(probe, scenario, [probe_arguments(target, first).argv()], tmp_path)
+    args = probe_arguments(target, first)
+    rc, stdout, stderr = run_probe(probe, scenario, [args.argv()], tmp_path)
     assert_passed(scenario, rc, stdout, stderr)
     if scenario == "normal":
         rows = [line for line in stdout.splitlines() if line.startswith("ROW ")]
         assert len(rows) == STEPS
-        assert f"CALL dlclose({target.model_identifier}) -> 0" in stdout
+        assert f"CALL dlclose({args.model_identifier}) -> 0" in stdout
     if scenario == "uri-forms":
         uris = [line for line in stdout.splitlines() if line.startswith("URI ")]
         assert len(uris) == 6 and all("j%c3%bcrgen%20%231%20fmus" in u.lower() or "%4a%c3%bc" in u.lower() for u in uris), uris

@@ -46,8 +46,8 @@
 
 #include "fmi2Functions.h"
 
-#ifndef FLAPCOSIM_MODEL_IDENTIFIER
-#error "compile with -DFLAPCOSIM_MODEL_IDENTIFIER=\"...\""
+#if !defined(FLAPCOSIM_MODEL_IDENTIFIER) || !defined(FLAPCOSIM_GUID)
+#error "compile with -DFLAPCOSIM_MODEL_IDENTIFIER=\"...\" -DFLAPCOSIM_GUID=\"...\""
 #endif
 
 extern char **environ;
@@ -622,6 +622,13 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (functions) { in->logger = functions->logger; in->env = functions->componentEnvironment; }
     in->logging_on = loggingOn ? 1 : 0;
     if (!in->name) { destroy(in); return NULL; }
+    if (functions == NULL) { destroy(in); return NULL; } /* required by FMI 2.0; nowhere to say why */
+    if (fmuGUID == NULL || strcmp(fmuGUID, FLAPCOSIM_GUID) != 0) {
+        log_msg(in, fmi2Error, "logStatusError", "fmi2Instantiate: GUID '%s' is not this FMU's (%s)",
+                fmuGUID ? fmuGUID : "(null)", FLAPCOSIM_GUID);
+        destroy(in);
+        return NULL;
+    }
     if (fmuType != fmi2CoSimulation) {
         log_msg(in, fmi2Error, "logStatusError", "fmi2Instantiate: this FMU supports co-simulation only");
         destroy(in);

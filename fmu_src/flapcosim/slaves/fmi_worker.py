@@ -167,6 +167,7 @@ class Session:
         self.time = 0.0
         self.start_time = 0.0
         self.stop_time: float | None = None
+        self.init_failed = False  # FMI's "error" state after a failed exitInitializationMode
         self.logging_on = False
         self.states: dict[int, tuple[str, float, Any]] = {}
         self.real_vrs: list[int] = []
@@ -290,12 +291,14 @@ class Session:
         self.require((INITIALIZATION,), "fmi2ExitInitializationMode")
         self.slave.exit_initialization_mode()
         if self.slave_logged_error():
+            self.init_failed = True
             raise SlaveReportedError("fmi2ExitInitializationMode failed")
-        self.mode = STEP
+        self.mode, self.init_failed = STEP, False
         return b""
 
     def terminate(self, f: _Frame) -> bytes:
-        self.require((INITIALIZATION, STEP), "fmi2Terminate")  # initialization: after a failed exit
+        if not (self.mode == INITIALIZATION and self.init_failed):  # the error state may terminate too
+            self.require((STEP,), "fmi2Terminate")
         self.slave.terminate()
         self.mode = TERMINATED
         return b""
@@ -304,6 +307,7 @@ class Session:
         self.take_logs()
         self.slave = self.slave_class(**self.kwargs)  # a fresh slave is the instantiated state
         self.mode, self.time, self.start_time, self.stop_time = INSTANTIATED, 0.0, 0.0, None
+        self.init_failed = False
         return b""
 
     def debug_logging(self, f: _Frame) -> bytes:

@@ -30,15 +30,16 @@ BRIDGE_SOURCE = Path(__file__).resolve().parent / "fmi2_process_bridge.c"
 _COMPRESS_LEVEL = 1
 
 
-def compile_bridge(model_identifier: str, dest: Path, cc: str | None = None) -> Path:
-    """Compile the FMI library for `model_identifier` into the shared library `dest`."""
+def compile_bridge(model_identifier: str, guid: str, dest: Path, cc: str | None = None) -> Path:
+    """Compile the FMI library for `model_identifier` (instantiated only with `guid`) into `dest`."""
     from flapcosim.slaves.build_structure_fmus import fmi2_header_dir
 
     compiler = cc or os.environ.get("CC", "gcc")
     if shutil.which(compiler) is None:
         raise FileNotFoundError(f"C compiler {compiler!r} not found; building the FMU needs one (set CC)")
     cmd = [compiler, "-shared", "-fPIC", "-O2", "-std=c11", "-Wall", "-Wextra", "-Werror",
-           f"-DFLAPCOSIM_MODEL_IDENTIFIER=\"{model_identifier}\"", f"-I{fmi2_header_dir()}",
+           f"-DFLAPCOSIM_MODEL_IDENTIFIER=\"{model_identifier}\"", f"-DFLAPCOSIM_GUID=\"{guid}\"",
+           f"-I{fmi2_header_dir()}",
            str(BRIDGE_SOURCE), "-o", str(dest), "-pthread", "-ldl", "-lm"]
     result = subprocess.run(cmd, capture_output=True, text=True)
     if result.returncode != 0:
@@ -114,7 +115,7 @@ def make_self_contained(fmu_path: Path, distributions: tuple[str, ...], *,
         unpacked = Path(tmp) / "unpacked"
         library = unpacked / "binaries" / "linux64" / f"{mid}.so"
         library.parent.mkdir(parents=True)
-        compile_bridge(mid, library)
+        compile_bridge(mid, ET.fromstring(description).attrib["guid"], library)
         (unpacked / "modelDescription.xml").write_bytes(description)
         for name, data in kept.items():
             target = unpacked / name
