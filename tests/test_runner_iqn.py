@@ -255,3 +255,11 @@ def test_command_line_accelerator_overrides_the_file(flag: str | None, tmp_path:
     assert summary["scenario"]["coupling"]["accelerator"] == (flag or "iqn-ils")
     # The light glider's first steps: Aitken needs 15-21 updates, IQN-ILS at most 7.
     assert (summary["max_K"] > 10) if flag == "aitken" else (summary["max_K"] <= 7)
+
+
+def test_an_overflowing_iteration_stops_the_run_instead_of_passing_the_test() -> None:
+    """Constant relaxation at mu = 100 diverges: the residual overflows to inf, and
+    inf <= inf must not count as convergence (the run used to report status ok)."""
+    outcome = run_model(100.0, 40, accelerator="constant", lambda_init=0.5, k_max=400)
+    assert outcome.status == "error"
+    assert "diverged" in outcome.message and outcome.steps_done < 40

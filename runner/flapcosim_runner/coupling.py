@@ -31,6 +31,10 @@ MODES = ("strong", "loose")
 ACCELERATORS = ACCELERATOR_KINDS
 
 
+class CouplingDivergedError(ArithmeticError):
+    """The sub-iteration produced a non-finite residual: the run stops with a clear message."""
+
+
 class SubIterationCapWarning(UserWarning):
     """A strong step reached k_max unconverged and was accepted anyway (spec §6)."""
 
@@ -231,6 +235,12 @@ class CouplingStepper:
                 residual_norm = float(np.linalg.norm(weights * residual))
                 tolerance = settings.eps_rel * float(np.linalg.norm(weights * (x_trial - x_n))) + settings.eps_abs
                 residual_history.append(residual_norm)
+                if not (math.isfinite(residual_norm) and math.isfinite(tolerance)):
+                    # inf <= inf would pass the test below: an overflowed iterate is a divergence.
+                    raise CouplingDivergedError(
+                        f"step {n + 1} (t = {t_next:.6g} s), sub-iteration {k}: the interface iteration diverged "
+                        f"(|D r| = {residual_norm:.3e}, tolerance {tolerance:.3e}); try a smaller lambda_init, "
+                        "another accelerator or a smaller dt")
                 if residual_norm <= tolerance:
                     LOGGER.debug("step %d k=%d |Dr|=%.3e <= tol %.3e: accepted", n + 1, k, residual_norm, tolerance)
                     break
