@@ -14,8 +14,8 @@ error exits 2 and creates nothing. A run into a folder that holds results writes
 FOLDER-2, FOLDER-3, ... instead, unless --force.
 
 After a run that loaded FMUs the process ends with os._exit(status), once every file
-is flushed and closed: pythonfmu's export library can abort during normal
-interpreter teardown (fmi-and-pythonfmu note).
+is flushed and closed: flapcosim's own FMUs unload cleanly, but a user's structural FMU
+made with pythonfmu's own binary can abort during interpreter teardown.
 """
 from __future__ import annotations
 
