@@ -18,6 +18,14 @@ REPO = Path(__file__).resolve().parents[1]
 BUILD = REPO / "build"
 
 
+def _free_rows(history: Path) -> int:
+    lines = history.read_text().splitlines()
+    if not lines:
+        return 0
+    column = lines[0].split(",").index("phase")
+    return sum(1 for line in lines[1:] if line.count(",") >= column and line.split(",")[column] == "free")
+
+
 def _children_of(pid: int) -> set[int]:
     found = set()
     for task in Path(f"/proc/{pid}/task").glob("*"):
@@ -40,11 +48,12 @@ def test_ctrl_c_during_an_fmu_run(tmp_path: Path) -> None:
          str(REPO / "models" / "default_flapper.toml"), "--out", str(out), "--duration", "10.0", "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
     history = out / "time_history.csv"
-    deadline = time.monotonic() + 400
+    deadline = time.monotonic() + 600
     while time.monotonic() < deadline and process.poll() is None:
-        if history.is_file() and len(history.read_text().splitlines()) >= 6:  # header, t0, 4 steps
+        # the default scenario flies prescribed steps first (aero only), then free ones
+        if history.is_file() and _free_rows(history) >= 3:
             break
-        time.sleep(0.05)
+        time.sleep(0.1)
     workers = _children_of(process.pid)
     assert len(workers) == 2, "one worker process per FMU instance"
     os.killpg(process.pid, signal.SIGINT)
@@ -53,7 +62,8 @@ def test_ctrl_c_during_an_fmu_run(tmp_path: Path) -> None:
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted", summary["message"]
     data = read_time_history(out)
-    assert summary["steps_done"] == len(data["step"]) - 1 >= 4
+    assert summary["steps_done"] == len(data["step"]) - 1
+    assert list(data["phase"]).count("free") >= 3
     assert sorted(p.name for p in out.glob("*.png")), "the plots are written after an interrupt too"
     assert "Fatal" not in err and "Segmentation" not in err
     for pid in workers:
