@@ -94,7 +94,7 @@ def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[
     assert snap.wake_rows == rows
     # the FMU: same run
     md = read_model_description(str(fmu_path))
-    fmu = instantiate_fmu(extract(str(fmu_path)), md)
+    fmu = instantiate_fmu(extract(str(fmu_path), unzipdir=str(folder / f"unpacked_{nc}x{2 * ns}")), md)
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     fmu.setReal(STATE_VRS, list(state(0)))

@@ -265,25 +265,18 @@ def test_vehicle_file_parameter_absolute_and_cwd_relative(aero_fmu, tmp_path, mo
         inst.close()
 
 
-def _structure_builder_available() -> bool:
-    try:
-        return importlib.util.find_spec("flapcosim.slaves.build_structure_fmus") is not None
-    except ImportError:
-        return False
-
-
-@pytest.mark.skipif(not _structure_builder_available(), reason="structure FMU builder not in this tree yet")
 def test_aero_and_mujoco_fmus_in_one_process(aero_fmu, tmp_path):
     fmu, vehicle = aero_fmu
-    result = subprocess.run([sys.executable, "-m", "flapcosim.slaves.build_structure_fmus", str(tmp_path)],
-                            capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stdout + result.stderr
-    body_fmu = tmp_path / "flapcosim_mujoco_body.fmu"
-    assert body_fmu.is_file(), list(tmp_path.iterdir())
+    body_fmu = Path(__file__).resolve().parents[1] / "build" / "flapcosim_mujoco_body.fmu"
+    if not body_fmu.is_file():  # make test builds it first; a bare pytest run builds it here
+        result = subprocess.run([sys.executable, "-m", "flapcosim.slaves.build_structure_fmus", str(tmp_path)],
+                                capture_output=True, text=True, timeout=300)
+        assert result.returncode == 0, result.stdout + result.stderr
+        body_fmu = tmp_path / "flapcosim_mujoco_body.fmu"
     _, _, ref = in_process_run(vehicle, 5)
     md = fmpy.read_model_description(str(body_fmu))
     body_vr = {v.name: v.valueReference for v in md.modelVariables}
-    unzipped = fmpy.extract(str(body_fmu))
+    unzipped = fmpy.extract(str(body_fmu), unzipdir=str(tmp_path / "body"))
 
     def start_body():
         body = fmpy.instantiate_fmu(unzipped, md)

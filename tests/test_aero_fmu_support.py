@@ -5,8 +5,10 @@ test_aero_fmu_* so that it stays within the aero FMU's files.
 """
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -96,6 +98,8 @@ class FmuInstance:
 
     def __init__(self, fmu: Path, name: str = "aero", logging: bool = True, unzip_dir: Path | None = None):
         self.dir = extract(str(fmu), unzipdir=None if unzip_dir is None else str(unzip_dir))
+        if unzip_dir is None:  # fmpy's own temporary folder (~300 MB): removed with this object
+            weakref.finalize(self, shutil.rmtree, self.dir, True)
         self.md = read_model_description(self.dir)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.messages: list[tuple[int, str]] = []

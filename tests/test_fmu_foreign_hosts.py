@@ -233,15 +233,19 @@ def test_fmpy_simulate_from_a_venv_with_only_fmpy(tmp_path):
 # Run in a fresh interpreter: numpy first (the host's own), then our two FMUs and a
 # classic pythonfmu FMU (which runs inside this very interpreter) side by side.
 MIXED_HOST = textwrap.dedent("""
-    import json, os, sys
+    import json, os, shutil, sys
     import numpy as host_numpy
     import fmpy
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
+    unpacked = []
+
     def open_fmu(path, name):
         md = read_model_description(path)
-        fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+        folder = extract(path)
+        unpacked.append(folder)
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.coSimulation.modelIdentifier,
                         instanceName=name)
         fmu.instantiate()
         fmu.setupExperiment(startTime=0.0)
@@ -270,6 +274,8 @@ MIXED_HOST = textwrap.dedent("""
     for fmu in (aero, body, doubler):
         fmu.terminate()
         fmu.freeInstance()
+    for folder in unpacked:
+        shutil.rmtree(folder, ignore_errors=True)
     own = [m for m in sys.modules if m.startswith("flapcosim")]
     print("REPORT " + json.dumps({"out": out, "host_numpy": host_numpy.__file__, "maps": maps, "own": own}), flush=True)
 """)
