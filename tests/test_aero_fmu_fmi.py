@@ -1,7 +1,6 @@
 """The aerodynamics FMU through fmpy: validation, bit-equality with the core, rollback, errors."""
 from __future__ import annotations
 
-import importlib.util
 import json
 import shutil
 import subprocess
