@@ -46,7 +46,10 @@ def test_ctrl_c_during_an_fmu_run(tmp_path: Path) -> None:
     process = subprocess.Popen(
         [sys.executable, "-c", "import sys; from flapcosim_runner.cli import main; sys.exit(main())", "run",
          str(REPO / "models" / "default_flapper.toml"), "--out", str(out), "--duration", "10.0", "--quiet"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True,
+        # a shell's background job starts with SIGINT ignored, and Python then installs no
+        # KeyboardInterrupt handler: give the run the default disposition, as in a terminal
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     history = out / "time_history.csv"
     deadline = time.monotonic() + 600
     while time.monotonic() < deadline and process.poll() is None:

@@ -132,7 +132,9 @@ def test_ctrl_c_keeps_everything_written(scenario_file: Path, tmp_path: Path) ->
 
     out = tmp_path / "interrupted"
     process = subprocess.Popen([*FLAPCOSIM, "run", str(scenario_file), "--out", str(out), "--duration", "5.0", "--no-plots"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               # SIGINT may be ignored when the suite runs as a background job
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     history = out / "time_history.csv"
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline:
