@@ -257,6 +257,7 @@ def test_command_line_accelerator_overrides_the_file(flag: str | None, tmp_path:
     assert (summary["max_K"] > 10) if flag == "aitken" else (summary["max_K"] <= 7)
 
 
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
 def test_an_overflowing_iteration_stops_the_run_instead_of_passing_the_test() -> None:
     """Constant relaxation at mu = 100 diverges: the residual overflows to inf, and
     inf <= inf must not count as convergence (the run used to report status ok)."""
