@@ -156,6 +156,23 @@ def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[
         induced_transport(model, cold)
         s_transport.append(clock() - t0)
     s_layer = [f - i for f, i in zip(s_fmu, s_inproc)]
+    # Blocked: all FMU cycles in a row, then all in-process steps in a row. Interleaving
+    # makes the two processes evict each other's caches and wake each other's threads;
+    # a master runs only the FMU, so the blocked figure is the one a run sees.
+    b_fmu, b_inproc = [], []
+    for _ in range(repeats):
+        t0 = clock()
+        fmu.setFMUstate(saved)
+        fmu.setReal(STATE_VRS, inputs)
+        fmu.doStep(t_n, DT)
+        fmu.getReal(LOAD_VRS)
+        extra = fmu.getFMUstate()
+        fmu.freeFMUstate(extra)
+        b_fmu.append(clock() - t0)
+    for _ in range(repeats):
+        t0 = clock()
+        step(model, snap, x_trial)
+        b_inproc.append(clock() - t0)
     fmu.freeFMUstate(saved)
     fmu.terminate()
     fmu.freeInstance()
@@ -165,6 +182,8 @@ def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[
         "fmu": median_us(s_fmu),
         "layer": median_us(s_layer),
         "rtt": median_us(s_rtt),
+        "blocked_fmu": median_us(b_fmu),
+        "blocked_inproc": median_us(b_inproc),
         "wrap": median_us(s_wrap),
         "getfree": median_us(s_getfree),
         "cold": median_us(s_cold),
@@ -240,6 +259,9 @@ def main() -> int:
                 ("  FMI layer in that cycle (cycle - in-process step, per sample pair)", r["layer"],
                  f"{r['layer'] / base:.2%} of a step"),
                 ("  one round trip to the worker process (getInteger)", r["rtt"], f"{r['rtt'] / base:.3%}"),
+                ("blocked: in-process step, all repeats in a row", r["blocked_inproc"], "1.000 (blocked baseline)"),
+                ("blocked: FMU trial cycle, all repeats in a row", r["blocked_fmu"],
+                 f"{r['blocked_fmu'] / r['blocked_inproc']:.3f} of the blocked in-process step"),
                 ("  set-state + set(12) + get(6) alone", r["wrap"], f"{r['wrap'] / base:.3%}"),
                 ("  get-state + free alone", r["getfree"], f"{r['getfree'] / base:.3%}"),
                 ("trial step, transport NOT cached", r["cold"],
