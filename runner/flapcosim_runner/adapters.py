@@ -15,6 +15,7 @@ import numpy as np
 from flapcosim.conventions import LOAD_PORT_NAMES, STATE_PORT_NAMES
 
 from .components import ComponentError, FmuComponent, InProcessComponent
+from .state_arrays import from_arrays, to_arrays
 
 # Relative mismatch tolerated between the master's dt and a component's own dt.
 DT_RTOL = 1e-9
@@ -77,6 +78,12 @@ class InProcessAero(InProcessComponent):
     def _restore_model_state(self, state: Any) -> None:
         self.snapshot, self.last_load = state
 
+    def _export_model_state(self) -> dict[str, np.ndarray]:
+        return to_arrays((self.snapshot, self.last_load))
+
+    def _import_model_state(self, arrays: Mapping[str, np.ndarray]) -> None:
+        self.snapshot, self.last_load = from_arrays(dict(arrays))
+
 
 class InProcessStructure(InProcessComponent):
     """A structure object with state()/step(wrench)/save()/restore() (MujocoRigidBody) in process."""
@@ -105,6 +112,12 @@ class InProcessStructure(InProcessComponent):
 
     def _restore_model_state(self, state: Any) -> None:
         self.body.restore(state)
+
+    def _export_model_state(self) -> dict[str, np.ndarray]:
+        return {"native": np.array(self.body.save())}
+
+    def _import_model_state(self, arrays: Mapping[str, np.ndarray]) -> None:
+        self.body.restore(np.asarray(arrays["native"], dtype=float))
 
 
 class AeroFmu(FmuComponent):

@@ -117,6 +117,19 @@ class Component(abc.ABC):
         handle.native = None
         del self._live_handles[handle.serial]
 
+    # -- checkpoints: the current state as named arrays (data only) ---------------
+    @property
+    def can_export_state(self) -> bool:
+        return False
+
+    def export_state(self) -> dict[str, np.ndarray]:
+        """The current state as named arrays, for a checkpoint."""
+        raise ComponentError(f"{self.name}: this component cannot write its state to a checkpoint")
+
+    def import_state(self, arrays: Mapping[str, np.ndarray]) -> None:
+        """Return to a state `export_state` wrote (after initialize)."""
+        raise ComponentError(f"{self.name}: this component cannot read its state from a checkpoint")
+
     def terminate(self) -> None:
         """Free every state still saved (each exactly once), then end the component."""
         if self._terminated:
@@ -227,6 +240,29 @@ class InProcessComponent(Component):
     @abc.abstractmethod
     def _restore_model_state(self, state: Any) -> None: ...
 
+    # Checkpoints: a subclass that can write its model state as arrays overrides both.
+    def _export_model_state(self) -> dict[str, np.ndarray] | None:
+        return None
+
+    def _import_model_state(self, arrays: Mapping[str, np.ndarray]) -> None:
+        raise ComponentError(f"{self.name}: this component cannot read its state from a checkpoint")
+
+    @property
+    def can_export_state(self) -> bool:
+        return type(self)._export_model_state is not InProcessComponent._export_model_state
+
+    def export_state(self) -> dict[str, np.ndarray]:
+        self._require_running("export_state")
+        model = self._export_model_state()
+        if model is None:
+            return super().export_state()
+        return {"outputs": self._current_outputs.copy(), **{f"model/{k}": v for k, v in model.items()}}
+
+    def import_state(self, arrays: Mapping[str, np.ndarray]) -> None:
+        self._require_running("import_state")
+        self._import_model_state({k[len("model/"):]: v for k, v in arrays.items() if k.startswith("model/")})
+        self._current_outputs = np.array(arrays["outputs"], dtype=float)
+
 
 # ------------------------------------------------------------------------------------
 # FMU adapter
@@ -287,6 +323,7 @@ class FmuComponent(Component):
         if self.model_description.coSimulation is None:
             raise ComponentError(f"{self.fmu_path}: the FMU does not support co-simulation")
         self.can_save_state = bool(self.model_description.coSimulation.canGetAndSetFMUstate)
+        self.can_serialize_state = self.can_save_state and bool(self.model_description.coSimulation.canSerializeFMUstate)
         self.variables: dict[str, FmuVariable] = {
             v.name: FmuVariable(v.name, v.valueReference, v.causality, v.type, v.variability)
             for v in self.model_description.modelVariables
@@ -445,6 +482,30 @@ class FmuComponent(Component):
 
     def _free_native(self, native: Any) -> None:
         self._call("freeFMUstate", native)
+
+    # -- checkpoints: fmi2SerializeFMUstate / fmi2DeSerializeFMUstate ----------------
+    @property
+    def can_export_state(self) -> bool:
+        return self.can_serialize_state
+
+    def export_state(self) -> dict[str, np.ndarray]:
+        self._require_running("export_state")
+        if not self.can_serialize_state:
+            raise ComponentError(f"{self.fmu_path}: the FMU cannot serialize its state (canSerializeFMUstate)")
+        native = self._call("getFMUstate")
+        try:
+            data = self._call("serializeFMUstate", native)
+        finally:
+            self._call("freeFMUstate", native)
+        return {"fmu_state": np.frombuffer(data, dtype=np.uint8).copy()}
+
+    def import_state(self, arrays: Mapping[str, np.ndarray]) -> None:
+        self._require_running("import_state")
+        native = self._call("deSerializeFMUstate", np.asarray(arrays["fmu_state"], dtype=np.uint8).tobytes())
+        try:
+            self._call("setFMUstate", native)
+        finally:
+            self._call("freeFMUstate", native)
 
     def _terminate_native(self) -> None:
         if self._fmu is not None:

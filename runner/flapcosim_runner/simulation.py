@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -26,6 +26,22 @@ class Observer(Protocol):
     def on_start(self, t0: float, state: np.ndarray, load: np.ndarray) -> None: ...
 
     def on_step(self, record: StepRecord) -> None: ...
+
+
+class CheckpointWriter(Protocol):
+    """checkpoint.Checkpointer: asked after each step (once the observers have it)."""
+
+    def due(self, step: int, n_steps: int) -> bool: ...
+
+    def write(self, record: StepRecord, aero: Component, structure: Component, accelerator: Any, weights: np.ndarray) -> None: ...
+
+
+class StartPoint(Protocol):
+    """checkpoint.ResumePoint: puts the initialized components back at step n."""
+
+    weights: np.ndarray
+
+    def restore(self, aero: Component, structure: Component, accelerator: Any) -> tuple[int, float, np.ndarray, np.ndarray]: ...
 
 
 @dataclass
@@ -63,10 +79,16 @@ def run_coupled(
     keep_records: bool = True,
     terminate: bool = True,
     release: Release | None = None,
+    checkpoint: CheckpointWriter | None = None,
+    resume: StartPoint | None = None,
 ) -> RunOutcome:
     """Run n_steps steps of size dt from x0 at t0; never raises for a failed run.
 
-    With a `release`, its first steps are prescribed (release.py), the rest coupled."""
+    With a `release`, its first steps are prescribed (release.py), the rest coupled.
+    With `resume`, the components are initialized as usual and then put back at the
+    resume point's step (always a coupled one: checkpoints are written in the coupled
+    loop), from which the loop continues; observers get no on_start and the prescribed
+    steps are not run again."""
     start = time.perf_counter()
     records: list[StepRecord] = []
     steps_done = capped = iterations_total = trials_total = prescribed_done = 0
@@ -79,7 +101,13 @@ def run_coupled(
         t = t0
         x_start = x0
         prescribed = 0 if release is None else min(release.prescribed_steps, n_steps)
-        if prescribed:
+        if prescribed and resume is not None:
+            # Resumed after the release: the structure starts where it was built (the
+            # release state) and is then restored; the aerodynamics likewise.
+            t = t0 + prescribed * dt
+            load = aero.initialize(t0, dt, x0)
+            x_start = None
+        elif prescribed:
             # Release (release.py): the aerodynamics alone along the initial straight
             # line, loads withheld; the structure is created at the release state.
             load = aero.initialize(t0, dt, x0)
@@ -96,7 +124,7 @@ def run_coupled(
                     observer.on_step(record)
             x_start = state
         state = structure.initialize(t, dt, np.zeros(LOAD_SIZE))
-        if not np.allclose(state, x_start, rtol=INITIAL_STATE_TOLERANCE, atol=INITIAL_STATE_TOLERANCE):
+        if x_start is not None and not np.allclose(state, x_start, rtol=INITIAL_STATE_TOLERANCE, atol=INITIAL_STATE_TOLERANCE):
             raise ValueError(
                 f"structure {structure.name!r} did not start at the requested initial state: "
                 f"asked {np.array2string(x_start, precision=6)}, got {np.array2string(state, precision=6)}"
@@ -104,14 +132,19 @@ def run_coupled(
         if not prescribed:
             # The structure owns the state: the aerodynamics starts from what it reports.
             load = aero.initialize(t0, dt, state)
+        if resume is not None:
+            weights = resume.weights
         if weights is None:
             weights = reference_scales(aero, structure, dt).weights()
         stepper = CouplingStepper(aero, structure, settings, weights)
-        if not prescribed:
+        first_step = prescribed
+        if resume is not None:
+            first_step, t, state, load = resume.restore(aero, structure, stepper.accelerator)
+        elif not prescribed:
             for observer in observers:
                 observer.on_start(t0, state, load)
         init_time = time.perf_counter() - start
-        for n in range(prescribed, n_steps):
+        for n in range(first_step, n_steps):
             record = stepper.step(n, t, dt, state, load)
             state, load, t = record.state, record.load, record.t
             steps_done += 1
@@ -122,6 +155,8 @@ def run_coupled(
                 records.append(record)
             for observer in observers:
                 observer.on_step(record)
+            if checkpoint is not None and checkpoint.due(record.n, n_steps):
+                checkpoint.write(record, aero, structure, stepper.accelerator, stepper.weights)
     except KeyboardInterrupt:
         status, message = "interrupted", f"interrupted by the user after {steps_done} steps"
     except OrientationError as exc:
