@@ -8,6 +8,9 @@
     case_plots = false                  # each case's own PNG plots
     outputs = ["CL_mean", "CD_mean", "final_speed_m_s", "mean_K", "wall_time_s"]   # optional
 
+    [set]                               # optional: fields set in every case
+    "aerodynamics.kind" = "in_process"
+
     [grid]                              # every combination (a cartesian product) ...
     "vehicle.wing.0.kinematics.flap.frequency" = [3.0, 5.0]
     "coupling.accelerator" = ["aitken", "constant"]
@@ -115,9 +118,12 @@ def load_sweep(path: str | Path, output: str | Path | None = None) -> Sweep:
         data = tomllib.loads(path.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SweepError(f"{where}: not valid TOML: {exc}") from None
-    unknown = sorted(set(data) - {"sweep", "grid", "case"})
+    unknown = sorted(set(data) - {"sweep", "set", "grid", "case"})
     if unknown:
-        raise SweepError(f"{where}: unknown section(s) {', '.join(unknown)} (known: sweep, grid, case)")
+        raise SweepError(f"{where}: unknown section(s) {', '.join(unknown)} (known: sweep, set, grid, case)")
+    if not isinstance(data.get("set", {}), dict):
+        raise SweepError(f"{where}: [set] must be a table of dotted field paths and values")
+    fixed = _flatten(data.get("set", {}))
     top = data.get("sweep")
     if not isinstance(top, dict):
         raise SweepError(f"{where}: missing required section [sweep]")
@@ -159,7 +165,7 @@ def load_sweep(path: str | Path, output: str | Path | None = None) -> Sweep:
                 raise SweepError(f"{where}: [grid] {key!r} = {values!r} must be a non-empty list of values")
         varied = list(grid)
         for i, combination in enumerate(itertools.product(*grid.values())):
-            cases.append(Case(f"case_{i:03d}", dict(zip(varied, combination))))
+            cases.append(Case(f"case_{i:03d}", {**fixed, **dict(zip(varied, combination))}))
     else:
         tables = data["case"]
         if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
@@ -170,7 +176,7 @@ def load_sweep(path: str | Path, output: str | Path | None = None) -> Sweep:
             case_name = table.get("name", f"case_{i:03d}")
             if not isinstance(case_name, str):
                 raise SweepError(f"{where}: case {i}: name = {case_name!r} must be a string")
-            cases.append(Case(_slug(case_name), values))
+            cases.append(Case(_slug(case_name), {**fixed, **values}))
             varied.extend(k for k in values if k not in varied)
         names = [c.name for c in cases]
         duplicates = sorted({n for n in names if names.count(n) > 1})
@@ -404,7 +410,7 @@ def write_summary_table(sweep: Sweep, results: dict[str, dict[str, Any]]) -> Pat
         for case in sweep.cases:
             result = results.get(case.name, {})
             row = {"case": case.name, "status": result.get("status", "not run"), "skipped": result.get("skipped", False),
-                   **{k: json.dumps(v) if isinstance(v, (list, dict)) else v for k, v in case.values.items()}}
+                   **{k: json.dumps(v) if isinstance(v, (list, dict)) else v for k, v in case.values.items() if k in sweep.varied}}
             if result.get("status") == "ok" or (sweep.case_dir(case) / "summary.json").is_file():
                 try:
                     row.update(case_outputs(sweep.case_dir(case)))

@@ -1,0 +1,223 @@
+"""Checkpoints and `flapcosim resume`: a run killed at a random step and resumed equals an
+uninterrupted run bit for bit (in process and through the FMUs); damaged checkpoints and
+FMUs that cannot serialize are refused with clear errors."""
+from __future__ import annotations
+
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flapcosim_runner.accelerators import AitkenRelaxation
+from flapcosim_runner.checkpoint import CHECKPOINT_FILE, CheckpointError, read_checkpoint
+from flapcosim_runner.cli import main
+from flapcosim_runner.state_arrays import StateArraysError, from_arrays, to_arrays
+
+ROOT = Path(__file__).resolve().parents[1]
+BUILD = ROOT / "build"
+FLAPCOSIM = [sys.executable, "-c", "import sys; from flapcosim_runner.cli import main; sys.exit(main())"]
+
+# A coarse flapping vehicle: one mirrored wing of 2 x 3 panels per half.
+SMALL_VEHICLE = """
+name = "small_flapper"
+[mass]
+mass = 0.3
+cg = [0.04, 0.0, 0.0]
+inertia = [[0.0125, 0.0, 0.0], [0.0, 0.0094, 0.0], [0.0, 0.0, 0.0215]]
+[[wing]]
+name = "main"
+mirror = true
+chordwise_panels = 2
+spanwise_panels = 3
+  [wing.kinematics]
+  flap = { amplitude = 12.0, frequency = 5.0 }
+  [[wing.section]]
+  leading_edge = [0.0, 0.0, 0.0]
+  chord = 0.16
+  [[wing.section]]
+  leading_edge = [-0.02, 0.5, -0.03]
+  chord = 0.12
+"""
+
+SCENARIO = """
+[scenario]
+vehicle = "small_vehicle.toml"
+dt = 0.005
+duration = {duration}
+[initial]
+velocity = [8.0, 0.0, 0.3]
+euler_deg = [1.0, 2.0, 3.0]
+omega = [0.1, -0.2, 0.05]
+[structure]
+kind = "mujoco"
+[aerodynamics]
+kind = "in_process"
+"""
+
+
+def write_case(folder: Path, duration: float) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "small_vehicle.toml").write_text(SMALL_VEHICLE)
+    path = folder / "scenario.toml"
+    path.write_text(SCENARIO.format(duration=duration))
+    return path
+
+
+def physics_rows(out: Path, name: str = "time_history.csv") -> list[list[str]]:
+    """Every cell of a results CSV except the wall-time columns (which no two runs share)."""
+    lines = (out / name).read_text().splitlines()
+    header = lines[0].split(",")
+    keep = [i for i, column in enumerate(header) if not column.startswith("time_")]
+    return [[cells[i] for i in keep] for cells in (line.split(",") for line in lines)]
+
+
+def kill_at_random_step(args: list[str], out: Path, n_steps: int, env: dict | None = None) -> int:
+    """Start a run, SIGKILL it once it has written a random number of steps; returns that number."""
+    seed = int.from_bytes(os.urandom(4), "little")
+    kill_after = random.Random(seed).randint(5, n_steps - 3)
+    process = subprocess.Popen([*FLAPCOSIM, *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+    history = out / "time_history.csv"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and process.poll() is None:
+        if history.is_file() and len(history.read_text().splitlines()) >= kill_after + 2:  # header, t0
+            break
+        time.sleep(0.02)
+    assert process.poll() is None, f"the run ended before the kill (seed {seed}): {process.stderr.read().decode()}"
+    process.send_signal(signal.SIGKILL)
+    process.wait(timeout=60)
+    return kill_after
+
+
+def test_in_process_run_killed_at_a_random_step_resumes_bit_identically(tmp_path: Path) -> None:
+    scenario = write_case(tmp_path, duration=0.1)  # 20 steps
+    reference, killed = tmp_path / "reference", tmp_path / "killed"
+    assert main(["run", str(scenario), "--out", str(reference), "--quiet", "--no-plots"]) == 0
+    kill_after = kill_at_random_step(
+        ["run", str(scenario), "--out", str(killed), "--quiet", "--no-plots", "--checkpoint-every", "3"], killed, 20)
+    assert not (killed / "summary.json").exists()
+    checkpoint_step = read_checkpoint(killed / CHECKPOINT_FILE).step
+    assert 3 <= checkpoint_step <= kill_after + 1 and checkpoint_step % 3 == 0
+    assert main(["resume", str(killed), "--quiet", "--no-plots"]) == 0
+    assert physics_rows(killed) == physics_rows(reference), f"killed after {kill_after} steps"
+    assert physics_rows(killed, "iterations.csv") == physics_rows(reference, "iterations.csv")
+    summary = json.loads((killed / "summary.json").read_text())
+    assert summary["status"] == "ok" and summary["steps_done"] == 20
+    assert summary["resumed_from_steps"] == [checkpoint_step]
+    assert summary["mean_K"] == json.loads((reference / "summary.json").read_text())["mean_K"]
+    # A finished run has nothing left to resume.
+    assert main(["resume", str(killed), "--quiet"]) == 0
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (BUILD / "flapcosim_aero.fmu").is_file(), reason="FMUs not built (make fmus)")
+def test_fmu_run_killed_at_a_random_step_resumes_bit_identically(tmp_path: Path) -> None:
+    scenario = write_case(tmp_path, duration=0.06)  # 12 steps
+    env = dict(os.environ, FLAPCOSIM_FMU_DIR=str(BUILD))
+    fmus = ["--aero", "fmu", "--structure", "mujoco_fmu", "--quiet", "--no-plots"]
+    reference, killed = tmp_path / "reference", tmp_path / "killed"
+    done = subprocess.run([*FLAPCOSIM, "run", str(scenario), "--out", str(reference), *fmus],
+                          capture_output=True, text=True, timeout=600, env=env)
+    assert done.returncode == 0, done.stderr
+    kill_after = kill_at_random_step(["run", str(scenario), "--out", str(killed), *fmus, "--checkpoint-every", "2"],
+                                     killed, 12, env)
+    resumed = subprocess.run([*FLAPCOSIM, "resume", str(killed), "--quiet", "--no-plots"],
+                             capture_output=True, text=True, timeout=600, env=env)
+    assert resumed.returncode == 0, resumed.stderr
+    assert physics_rows(killed) == physics_rows(reference), f"killed after {kill_after} steps"
+    summary = json.loads((killed / "summary.json").read_text())
+    assert summary["components"]["aerodynamics"].startswith("FMU ") and summary["components"]["structure"].startswith("FMU ")
+    assert summary["steps_done"] == 12 and len(summary["resumed_from_steps"]) == 1
+
+
+def test_checkpoint_with_a_flipped_byte_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    scenario = write_case(tmp_path, duration=0.03)
+    out = tmp_path / "run"
+    assert main(["run", str(scenario), "--out", str(out), "--quiet", "--no-plots", "--checkpoint-every", "2"]) == 0
+    (out / "summary.json").unlink()  # as if the run had been killed after its last checkpoint
+    path = out / CHECKPOINT_FILE
+    original = path.read_bytes()
+    assert read_checkpoint(path).step == 4
+    for position, expected in ((len(original) // 2, "checksum"), (len(original) - 1, "checksum"), (0, "not a flapcosim checkpoint")):
+        damaged = bytearray(original)
+        damaged[position] ^= 0x01
+        path.write_bytes(bytes(damaged))
+        with pytest.raises(CheckpointError, match=expected):
+            read_checkpoint(path)
+        capsys.readouterr()
+        assert main(["resume", str(out), "--quiet"]) == 2
+        assert expected in capsys.readouterr().err
+    assert physics_rows(out)[-1][0] == "6"  # nothing already written was touched
+
+
+def test_structural_fmu_that_cannot_serialize_is_refused_at_the_start(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    source = BUILD / "flapcosim_c_rigid_body.fmu"
+    if not source.is_file():
+        pytest.skip("FMUs not built (make fmus)")
+    crippled = tmp_path / "no_serialize.fmu"
+    with zipfile.ZipFile(source) as old, zipfile.ZipFile(crippled, "w") as new:
+        for item in old.infolist():
+            data = old.read(item)
+            if item.filename == "modelDescription.xml":
+                assert b'canSerializeFMUstate="true"' in data
+                data = data.replace(b'canSerializeFMUstate="true"', b'canSerializeFMUstate="false"')
+            new.writestr(item, data)
+    scenario = write_case(tmp_path, duration=0.02)
+    out = tmp_path / "run"
+    code = main(["run", str(scenario), "--out", str(out), "--quiet", "--no-plots", "--structure", str(crippled),
+                 "--checkpoint-every", "2"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "canSerializeFMUstate" in err and "structure" in err
+    assert len((out / "time_history.csv").read_text().splitlines()) == 1  # header only: no step was taken
+    # Without checkpoints the same FMU runs.
+    assert main(["run", str(scenario), "--out", str(out), "--quiet", "--no-plots", "--structure", str(crippled)]) == 0
+
+
+def test_state_arrays_round_trip_and_refuse_foreign_classes() -> None:
+    from flapcosim.aerodynamics.solver import build_aero_model, initial_snapshot, step
+    from flapcosim.aerodynamics.vehicle import parse_vehicle
+    from flapcosim.conventions import make_state
+    import tomllib
+
+    model = build_aero_model(parse_vehicle(tomllib.loads(SMALL_VEHICLE)), dt=0.005)
+    x = make_state(v=(8.0, 0.0, 0.0))
+    snapshot, load = initial_snapshot(model, x)
+    x1 = x.copy()
+    x1[0] += 0.04
+    snapshot, load = step(model, snapshot, x1)
+    rebuilt, rebuilt_load = from_arrays(to_arrays((snapshot, load)))
+    assert not rebuilt.gamma.flags.writeable and rebuilt.symmetric == snapshot.symmetric
+    x2 = x1.copy()
+    x2[0] += 0.04
+    # The next step from the rebuilt snapshot is the same to the last bit.
+    a, b = step(model, snapshot, x2), step(model, rebuilt, x2)
+    assert np.array_equal(a[1].vector(), b[1].vector()) and np.array_equal(a[0].gamma, b[0].gamma)
+    assert rebuilt_load.coefficients == load.coefficients
+    with pytest.raises(StateArraysError, match="cannot store"):
+        to_arrays(object())
+    arrays = to_arrays(load)
+    arrays["layout"] = np.frombuffer(bytes(arrays["layout"]).replace(b"AeroLoad", b"Popen___"), dtype=np.uint8)
+    with pytest.raises(StateArraysError, match="unknown class"):
+        from_arrays(arrays)
+
+
+def test_aitken_memory_restored_gives_the_same_update() -> None:
+    weights = np.linspace(1.0, 2.0, 12)
+    first, second = AitkenRelaxation(weights, 0.5), AitkenRelaxation(weights, 0.5)
+    rng = np.random.default_rng(3)
+    x, x_tilde = rng.normal(size=12), rng.normal(size=12)
+    first.start_step()
+    first.next_iterate(x, x_tilde)
+    second.set_state(first.get_state())
+    x2, x2_tilde = rng.normal(size=12), rng.normal(size=12)
+    assert np.array_equal(first.next_iterate(x2, x2_tilde), second.next_iterate(x2, x2_tilde))
+    assert first.last_factor != 0.5  # the second update used the stored residual, not lambda_init
