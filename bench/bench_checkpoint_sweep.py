@@ -1,0 +1,103 @@
+"""Benchmark of checkpoints and sweeps: what a checkpoint costs, what Dask buys.
+
+    python bench/bench_checkpoint_sweep.py [--duration 1.0] [--fmu-duration 0.25]
+                                           [--probe-every 10] [--workers N] [--fmu-dir build]
+
+1. Checkpoint cost: models/default_flapper.toml, in process (--duration) and through
+   both FMUs (--fmu-duration), written every --probe-every steps so that there are
+   enough writes to average. Prints the mean time and size of one write, and the share
+   of the run's wall time that checkpoints take at the default interval
+   (DEFAULT_CHECKPOINT_EVERY steps): writes at that interval x mean write time / the
+   run's wall time.
+2. Sweep throughput: the 4 cases of models/example_sweep.toml, as `flapcosim sweep` on a
+   LocalCluster (workers = cores unless --workers), against the same 4 cases run one
+   after another as separate `flapcosim run` processes (what a shell loop does). Both
+   are timed end to end (cluster start and process start-up included).
+
+Each run is a subprocess (a process that loaded pythonfmu FMUs can abort at exit).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = ROOT / "models"
+FLAPCOSIM = [sys.executable, "-c", "import sys; from flapcosim_runner.cli import main; sys.exit(main())"]
+
+
+def flapcosim(args: list[str], env: dict[str, str]) -> float:
+    start = time.perf_counter()
+    done = subprocess.run([*FLAPCOSIM, *args], capture_output=True, text=True, env=env)
+    if done.returncode != 0:
+        raise SystemExit(f"flapcosim {' '.join(args)} failed:\n{done.stderr}")
+    return time.perf_counter() - start
+
+
+def checkpoint_cost(label: str, extra: list[str], duration: float, every: int, out: Path, env: dict[str, str]) -> None:
+    from flapcosim_runner.checkpoint import DEFAULT_CHECKPOINT_EVERY
+
+    flapcosim(["run", str(MODELS / "default_flapper.toml"), "--out", str(out), "--quiet", "--no-plots",
+               "--duration", str(duration), "--checkpoint-every", str(every), *extra], env)
+    summary = json.loads((out / "summary.json").read_text())
+    writes = summary["checkpoint"]["writes"]
+    per_write = summary["checkpoint"]["write_time_s"] / writes
+    steps = summary["steps_done"]
+    run_time = summary["wall_time_s"]
+    step_time = (run_time - summary["checkpoint"]["write_time_s"]) / steps  # without the checkpoints
+    share = per_write / (per_write + DEFAULT_CHECKPOINT_EVERY * step_time)
+    print(f"{label}: {steps} steps in {run_time:.1f} s ({1e3 * step_time:.0f} ms/step without checkpoints), "
+          f"{writes} checkpoints (every {every}); one write {1e3 * per_write:.1f} ms, last file "
+          f"{summary['checkpoint']['bytes'] / 1e3:.0f} kB; at the default interval ({DEFAULT_CHECKPOINT_EVERY} steps) "
+          f"checkpoints take {100 * share:.2f} % of the wall time")
+
+
+def sweep_throughput(workers: int | None, root: Path, env: dict[str, str]) -> None:
+    from flapcosim_runner.sweep import CASE_SCENARIO, load_sweep
+
+    sweep_out = root / "sweep"
+    args = ["sweep", str(MODELS / "example_sweep.toml"), "--out", str(sweep_out)]
+    if workers:
+        args += ["--workers", str(workers)]
+    parallel = flapcosim(args, env)
+    cases = load_sweep(MODELS / "example_sweep.toml", output=sweep_out).cases
+    start = time.perf_counter()
+    for case in cases:
+        flapcosim(["run", str(sweep_out / case.name / CASE_SCENARIO), "--out", str(root / "sequential" / case.name),
+                   "--quiet", "--no-plots"], env)
+    sequential = time.perf_counter() - start
+    n = len(cases)
+    print(f"sweep of {n} cases ({workers or os.cpu_count()} Dask workers): {parallel:.1f} s = {60 * n / parallel:.1f} cases/min; "
+          f"sequential `flapcosim run` processes: {sequential:.1f} s = {60 * n / sequential:.1f} cases/min; "
+          f"ratio {sequential / parallel:.2f}x")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=1.0)
+    parser.add_argument("--fmu-duration", type=float, default=0.25)
+    parser.add_argument("--probe-every", type=int, default=10)
+    parser.add_argument("--workers", type=int)
+    parser.add_argument("--fmu-dir", default=str(ROOT / "build"))
+    parser.add_argument("--skip", choices=("checkpoints", "sweep"), action="append", default=[])
+    args = parser.parse_args()
+    env = dict(os.environ, FLAPCOSIM_FMU_DIR=str(Path(args.fmu_dir).resolve()))
+    print(f"cores: {os.cpu_count()}, python {sys.version.split()[0]}")
+    with tempfile.TemporaryDirectory(prefix="bench_ckpt_") as tmp:
+        root = Path(tmp)
+        if "checkpoints" not in args.skip:
+            checkpoint_cost("in process", ["--aero", "in_process", "--structure", "mujoco"], args.duration,
+                            args.probe_every, root / "in_process", env)
+            checkpoint_cost("both FMUs", [], args.fmu_duration, max(1, args.probe_every // 2), root / "fmus", env)
+        if "sweep" not in args.skip:
+            sweep_throughput(args.workers, root, env)
+
+
+if __name__ == "__main__":
+    main()
