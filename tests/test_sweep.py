@@ -92,7 +92,7 @@ def test_four_cases_on_two_workers_equal_single_runs_and_a_restart_skips_them(cl
 
 def test_a_killed_workers_case_completes_from_its_checkpoint(client, tmp_path: Path) -> None:
     grid = '[grid]\n"vehicle.mass.mass" = [0.3]\n'
-    sweep = load_sweep(write_sweep(tmp_path, duration=0.12, every=3, grid=grid), output=tmp_path / "out")
+    sweep = load_sweep(write_sweep(tmp_path, duration=0.08, every=3, grid=grid), output=tmp_path / "out")
     folder = sweep.case_dir(sweep.cases[0])
     outcome: dict = {}
     thread = threading.Thread(target=lambda: outcome.update(result=run_sweep(sweep, client=client)))
@@ -106,7 +106,7 @@ def test_a_killed_workers_case_completes_from_its_checkpoint(client, tmp_path: P
     result = outcome["result"]
     assert result.ok, result.results
     summary = json.loads((folder / "summary.json").read_text())
-    assert summary["steps_done"] == 24 and summary["resumed_from_steps"], summary.get("resumed_from_steps")
+    assert summary["steps_done"] == 16 and summary["resumed_from_steps"], summary.get("resumed_from_steps")
     single_run(folder / "scenario.toml", tmp_path / "single")
     assert physics_rows(folder) == physics_rows(tmp_path / "single")
 
@@ -121,3 +121,13 @@ def test_bad_sweep_fields_are_named(tmp_path: Path, capsys: pytest.CaptureFixtur
         from flapcosim_runner.sweep import prepare_cases
 
         prepare_cases(load_sweep(path, output=tmp_path / "out2"))
+
+
+def test_sweep_command_attaches_to_a_running_scheduler(client, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    path = write_sweep(tmp_path, duration=0.01, grid='[grid]\n"initial.velocity" = [[7.0, 0.0, 0.0], [9.0, 0.0, 0.0]]\n')
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--scheduler", client.scheduler.address]) == 0
+    captured = capsys.readouterr()
+    assert "2 case(s) on 2 Dask worker(s); dashboard: http" in captured.err and "2/2 cases ok" in captured.out
+    rows = list(csv.DictReader((tmp_path / "out" / "sweep_summary.csv").open()))
+    speeds = [float(r["final_speed_m_s"]) for r in rows]
+    assert speeds[0] == pytest.approx(7.0, abs=0.2) and speeds[1] == pytest.approx(9.0, abs=0.2)

@@ -439,16 +439,18 @@ def plot_summary_table(sweep: Sweep) -> Path | None:
     outputs = [o for o in sweep.outputs if any(r.get(o) for r in rows)]
     if not rows or not outputs:
         return None
-    names = [r["case"] for r in rows]
-    fig, axes = plt.subplots(len(outputs), 1, figsize=(max(6.0, 0.6 * len(names) + 3), 2.2 * len(outputs)), squeeze=False)
+    # Tick labels: the case and its varied values, each named by its path's last part.
+    names = ["\n".join([r["case"], *(f"{v.rsplit('.', 1)[-1]}={r.get(v, '')}" for v in sweep.varied)]) for r in rows]
+    fig, axes = plt.subplots(len(outputs), 1, figsize=(max(6.0, 1.4 * len(names) + 2), 2.0 * len(outputs) + 0.4 * len(sweep.varied)),
+                             squeeze=False)
     for ax, output in zip(axes[:, 0], outputs):
         values = [float(r[output]) if r.get(output) else math.nan for r in rows]
         ax.bar(range(len(names)), values, color="tab:blue")
         ax.set_ylabel(output)
         ax.set_xticks(range(len(names)))
-        ax.set_xticklabels(names if ax is axes[-1, 0] else [""] * len(names), rotation=30, ha="right")
+        ax.set_xticklabels(names if ax is axes[-1, 0] else [""] * len(names), fontsize=8)
         ax.grid(axis="y", alpha=0.3)
-    axes[0, 0].set_title(f"sweep {sweep.name}: {', '.join(sweep.varied)}", fontsize=9)
+    axes[0, 0].set_title(f"sweep {sweep.name}", fontsize=10)
     fig.tight_layout()
     path = sweep.output / SUMMARY_PLOT
     fig.savefig(path, dpi=100)
