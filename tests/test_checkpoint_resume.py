@@ -20,7 +20,6 @@ import pytest
 from flapcosim_runner.accelerators import AitkenRelaxation
 from flapcosim_runner.checkpoint import CHECKPOINT_FILE, CheckpointError, read_checkpoint
 from flapcosim_runner.cli import main
-from flapcosim_runner.state_arrays import StateArraysError, from_arrays, to_arrays
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILD = ROOT / "build"
@@ -182,32 +181,42 @@ def test_structural_fmu_that_cannot_serialize_is_refused_at_the_start(tmp_path: 
     assert main(["run", str(scenario), "--out", str(out), "--quiet", "--no-plots", "--structure", str(crippled)]) == 0
 
 
-def test_state_arrays_round_trip_and_refuse_foreign_classes() -> None:
-    from flapcosim.aerodynamics.solver import build_aero_model, initial_snapshot, step
-    from flapcosim.aerodynamics.vehicle import parse_vehicle
+def test_in_process_states_round_trip_as_data_and_refuse_another_model(tmp_path: Path) -> None:
     from flapcosim.conventions import make_state
-    import tomllib
+    from flapcosim_runner.adapters import InProcessAero, InProcessStructure
 
-    model = build_aero_model(parse_vehicle(tomllib.loads(SMALL_VEHICLE)), dt=0.005)
-    x = make_state(v=(8.0, 0.0, 0.0))
-    snapshot, load = initial_snapshot(model, x)
-    x1 = x.copy()
+    vehicle = tmp_path / "small_vehicle.toml"
+    vehicle.write_text(SMALL_VEHICLE)
+    x0 = make_state(v=(8.0, 0.0, 0.0))
+    x1 = x0.copy()
     x1[0] += 0.04
-    snapshot, load = step(model, snapshot, x1)
-    rebuilt, rebuilt_load = from_arrays(to_arrays((snapshot, load)))
-    assert not rebuilt.gamma.flags.writeable and rebuilt.symmetric == snapshot.symmetric
     x2 = x1.copy()
     x2[0] += 0.04
-    # The next step from the rebuilt snapshot is the same to the last bit.
-    a, b = step(model, snapshot, x2), step(model, rebuilt, x2)
-    assert np.array_equal(a[1].vector(), b[1].vector()) and np.array_equal(a[0].gamma, b[0].gamma)
-    assert rebuilt_load.coefficients == load.coefficients
-    with pytest.raises(StateArraysError, match="cannot store"):
-        to_arrays(object())
-    arrays = to_arrays(load)
-    arrays["layout"] = np.frombuffer(bytes(arrays["layout"]).replace(b"AeroLoad", b"Popen___"), dtype=np.uint8)
-    with pytest.raises(StateArraysError, match="unknown class"):
-        from_arrays(arrays)
+
+    def aero(dt: float = 0.005) -> InProcessAero:
+        component = InProcessAero.from_vehicle_file(vehicle, dt)
+        component.initialize(0.0, dt, x0)
+        return component
+
+    first, second = aero(), aero()
+    first.advance(0.0, 0.005, x1)
+    arrays = first.export_state()
+    assert all(isinstance(a, np.ndarray) and a.dtype != object for a in arrays.values())
+    second.import_state(arrays)
+    assert np.array_equal(second.outputs(), first.outputs())
+    assert second.last_load.coefficients == first.last_load.coefficients
+    # The next step from the restored snapshot is the same to the last bit.
+    assert np.array_equal(first.advance(0.005, 0.005, x2), second.advance(0.005, 0.005, x2))
+    with pytest.raises(ValueError, match="dt"):
+        aero(dt=0.004).import_state(arrays)  # a snapshot of another model is refused
+
+    body, other = (InProcessStructure.mujoco_from_vehicle_file(vehicle, 0.005, x0) for _ in range(2))
+    for component in (body, other):
+        component.initialize(0.0, 0.005, np.zeros(6))
+    body.advance(0.0, 0.005, np.array([0.1, 0.0, -2.0, 0.0, 0.01, 0.0]))
+    other.import_state(body.export_state())
+    wrench = np.array([0.0, 0.2, -3.0, 0.01, 0.0, 0.0])
+    assert np.array_equal(body.advance(0.005, 0.005, wrench), other.advance(0.005, 0.005, wrench))
 
 
 def test_aitken_memory_restored_gives_the_same_update() -> None:

@@ -15,7 +15,6 @@ import numpy as np
 from flapcosim.conventions import LOAD_PORT_NAMES, STATE_PORT_NAMES
 
 from .components import ComponentError, FmuComponent, InProcessComponent
-from .state_arrays import from_arrays, to_arrays
 
 # Relative mismatch tolerated between the master's dt and a component's own dt.
 DT_RTOL = 1e-9
@@ -27,6 +26,8 @@ STRUCTURE_MASS_OUTPUT = "diag.mass"
 STRUCTURE_INERTIA_OUTPUT = "diag.inertia_mean"
 INERTIA_COMPONENT_NAMES = ("inertia.xx", "inertia.yy", "inertia.zz", "inertia.xy", "inertia.xz", "inertia.yz")
 AERO_C_REF_OUTPUT = "reference.c_ref"
+# The vector fields of an AeroLoad (checkpoints store them as arrays).
+_LOAD_ARRAYS = ("force_earth", "moment_earth", "force_body", "moment_body")
 
 
 def _check_dt(name: str, own_dt: float, dt: float) -> None:
@@ -79,10 +80,26 @@ class InProcessAero(InProcessComponent):
         self.snapshot, self.last_load = state
 
     def _export_model_state(self) -> dict[str, np.ndarray]:
-        return to_arrays((self.snapshot, self.last_load))
+        # The snapshot through the shared state codec (checked against the model on
+        # the way back); the last load as plain arrays.
+        from flapcosim.state_codec import encode_snapshot
+
+        load = self.last_load
+        return {
+            "snapshot": np.frombuffer(encode_snapshot(self.snapshot, self.model), dtype=np.uint8).copy(),
+            **{f"load.{name}": np.array(getattr(load, name)) for name in _LOAD_ARRAYS},
+            "load.coefficient_names": np.array(list(load.coefficients), dtype=str),
+            "load.coefficient_values": np.array(list(load.coefficients.values()), dtype=float),
+        }
 
     def _import_model_state(self, arrays: Mapping[str, np.ndarray]) -> None:
-        self.snapshot, self.last_load = from_arrays(dict(arrays))
+        from flapcosim.aerodynamics.solver import AeroLoad
+        from flapcosim.state_codec import decode_snapshot
+
+        snapshot = decode_snapshot(np.asarray(arrays["snapshot"], dtype=np.uint8).tobytes(), self.model)
+        vectors = {name: np.array(arrays[f"load.{name}"], dtype=float) for name in _LOAD_ARRAYS}
+        coefficients = {str(k): float(v) for k, v in zip(arrays["load.coefficient_names"], arrays["load.coefficient_values"])}
+        self.snapshot, self.last_load = snapshot, AeroLoad(**vectors, coefficients=coefficients)
 
 
 class InProcessStructure(InProcessComponent):
@@ -114,10 +131,14 @@ class InProcessStructure(InProcessComponent):
         self.body.restore(state)
 
     def _export_model_state(self) -> dict[str, np.ndarray]:
-        return {"native": np.array(self.body.save())}
+        from flapcosim.state_codec import encode_mujoco_state
+
+        return {"mujoco": np.frombuffer(encode_mujoco_state(self.body), dtype=np.uint8).copy()}
 
     def _import_model_state(self, arrays: Mapping[str, np.ndarray]) -> None:
-        self.body.restore(np.asarray(arrays["native"], dtype=float))
+        from flapcosim.state_codec import decode_mujoco_state
+
+        self.body.restore(decode_mujoco_state(np.asarray(arrays["mujoco"], dtype=np.uint8).tobytes(), self.body))
 
 
 class AeroFmu(FmuComponent):

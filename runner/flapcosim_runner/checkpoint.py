@@ -33,7 +33,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .components import Component
+from .components import Component, ComponentError
 from .coupling import StepRecord
 from .results import ResultsWriter, StepStatistics
 
@@ -211,8 +211,11 @@ class ResumePoint:
     def restore(self, aero: Component, structure: Component, accelerator: Any) -> tuple[int, float, np.ndarray, np.ndarray]:
         """Returns (step n, t_n, x_n, l_n)."""
         ckpt = self.checkpoint
-        aero.import_state(ckpt.section("aero"))
-        structure.import_state(ckpt.section("structure"))
+        for role, component in (("aero", aero), ("structure", structure)):
+            try:
+                component.import_state(ckpt.section(role))
+            except (ValueError, KeyError, ComponentError) as exc:  # StateBytesError is a ValueError
+                raise CheckpointError(f"the checkpoint's {role} state does not fit {component.name!r}: {exc}") from None
         accelerator_state = ckpt.section("accelerator")
         if accelerator_state:
             set_state = getattr(accelerator, "set_state", None)
