@@ -12,7 +12,8 @@
 2. Sweep throughput: the 4 cases of models/example_sweep.toml, as `flapcosim sweep` on a
    LocalCluster (workers = cores unless --workers), against the same 4 cases run one
    after another as separate `flapcosim run` processes (what a shell loop does). Both
-   are timed end to end (cluster start and process start-up included).
+   are timed end to end (cluster start and process start-up included). A third figure
+   runs the 4 cases one after another inside one process (start-up paid once).
 
 Each run is a subprocess (a process that loaded pythonfmu FMUs can abort at exit).
 """
@@ -72,10 +73,25 @@ def sweep_throughput(workers: int | None, root: Path, env: dict[str, str]) -> No
         flapcosim(["run", str(sweep_out / case.name / CASE_SCENARIO), "--out", str(root / "sequential" / case.name),
                    "--quiet", "--no-plots"], env)
     sequential = time.perf_counter() - start
+    # The same cases one after another in ONE process (start-up and JIT-cache load paid once).
+    one_process = (
+        "import sys; from pathlib import Path; from flapcosim_runner.cli import execute; "
+        "from flapcosim_runner.scenario import load_scenario\n"
+        "for case in sys.argv[2:]:\n"
+        "    scenario = load_scenario(Path(sys.argv[1]) / case / 'scenario.toml').with_overrides(output=Path(sys.argv[1]) / 'one' / case)\n"
+        "    assert execute(scenario, quiet=True, plots=False)[0] == 0\n"
+    )
+    start = time.perf_counter()
+    done = subprocess.run([sys.executable, "-c", one_process, str(sweep_out), *(c.name for c in cases)],
+                          capture_output=True, text=True, env=env)
+    if done.returncode != 0:
+        raise SystemExit(f"sequential in one process failed:\n{done.stderr}")
+    single = time.perf_counter() - start
     n = len(cases)
     print(f"sweep of {n} cases ({workers or os.cpu_count()} Dask workers): {parallel:.1f} s = {60 * n / parallel:.1f} cases/min; "
-          f"sequential `flapcosim run` processes: {sequential:.1f} s = {60 * n / sequential:.1f} cases/min; "
-          f"ratio {sequential / parallel:.2f}x")
+          f"sequential `flapcosim run` processes: {sequential:.1f} s = {60 * n / sequential:.1f} cases/min "
+          f"(ratio {sequential / parallel:.2f}x); sequential in one process: {single:.1f} s = "
+          f"{60 * n / single:.1f} cases/min (ratio {single / parallel:.2f}x)")
 
 
 def main() -> None:
