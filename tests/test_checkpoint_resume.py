@@ -230,3 +230,34 @@ def test_aitken_memory_restored_gives_the_same_update() -> None:
     x2, x2_tilde = rng.normal(size=12), rng.normal(size=12)
     assert np.array_equal(first.next_iterate(x2, x2_tilde), second.next_iterate(x2, x2_tilde))
     assert first.last_factor != 0.5  # the second update used the stored residual, not lambda_init
+
+
+def test_iqn_ils_memory_across_steps_survives_a_checkpoint(tmp_path: Path) -> None:
+    """IQN-ILS reuses the secant columns of earlier steps: a run resumed from a checkpoint
+    must carry them over to give the same steps as the uninterrupted run."""
+    from flapcosim.conventions import make_state
+    from flapcosim_runner.adapters import InProcessAero, InProcessStructure
+    from flapcosim_runner.checkpoint import Checkpointer, ResumePoint
+    from flapcosim_runner.coupling import CouplingSettings
+    from flapcosim_runner.results import ResultsWriter, StepStatistics
+    from flapcosim_runner.simulation import run_coupled
+
+    vehicle = tmp_path / "small_vehicle.toml"
+    vehicle.write_text(SMALL_VEHICLE)
+    x0 = make_state(theta=(0.0, 0.03, 0.0), v=(8.0, 0.0, 0.3))
+    settings = CouplingSettings(accelerator="iqn-ils", lambda_init=0.3)
+
+    def pair():
+        return InProcessAero.from_vehicle_file(vehicle, 0.005), InProcessStructure.mujoco_from_vehicle_file(vehicle, 0.005, x0)
+
+    writer, statistics = ResultsWriter(tmp_path / "run"), StepStatistics()
+    checkpointer = Checkpointer(tmp_path / "run", 3, {}, writer, statistics)
+    full = run_coupled(*pair(), x0, 0.005, 7, settings, observers=[writer, statistics], checkpoint=checkpointer)
+    writer.close()
+    assert full.status == "ok" and checkpointer.writes == 2
+    checkpoint = read_checkpoint(tmp_path / "run" / CHECKPOINT_FILE)
+    assert checkpoint.step == 6 and checkpoint.section("accelerator")["history_counts"].size > 0
+    resumed = run_coupled(*pair(), x0, 0.005, 7, settings, resume=ResumePoint(checkpoint))
+    assert resumed.status == "ok" and [r.n for r in resumed.records] == [7]
+    assert np.array_equal(resumed.records[0].state, full.records[-1].state)
+    assert resumed.records[0].residual_history == full.records[-1].residual_history

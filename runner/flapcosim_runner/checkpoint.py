@@ -221,7 +221,10 @@ class ResumePoint:
             set_state = getattr(accelerator, "set_state", None)
             if set_state is None:
                 raise CheckpointError(f"the checkpoint holds accelerator memory but {type(accelerator).__name__} cannot take it")
-            set_state(accelerator_state)
+            try:
+                set_state(accelerator_state)
+            except (ValueError, KeyError) as exc:
+                raise CheckpointError(f"the checkpoint's accelerator memory does not fit {type(accelerator).__name__}: {exc}") from None
         state = np.array(ckpt.arrays["master/x"], dtype=float)
         load = np.array(ckpt.arrays["master/l"], dtype=float)
         # The restored components must report exactly what the master stored.
