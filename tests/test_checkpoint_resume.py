@@ -176,7 +176,7 @@ def test_structural_fmu_that_cannot_serialize_is_refused_at_the_start(tmp_path: 
     err = capsys.readouterr().err
     assert code == 2, err
     assert "canSerializeFMUstate" in err and "structure" in err
-    assert len((out / "time_history.csv").read_text().splitlines()) == 1  # header only: no step was taken
+    assert not out.exists()  # refused before anything was written
     # Without checkpoints the same FMU runs.
     assert main(["run", str(scenario), "--out", str(out), "--quiet", "--no-plots", "--structure", str(crippled)]) == 0
 

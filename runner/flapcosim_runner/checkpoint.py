@@ -21,6 +21,7 @@ checkpoint names are on disk.
 """
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import io
 import json
@@ -153,11 +154,30 @@ def restore_statistics(statistics: StepStatistics, arrays: Mapping[str, np.ndarr
     statistics.times = {str(k): float(v) for k, v in zip(arrays["time_names"], arrays["time_values"])}
 
 
+LOCK_FILE = ".flapcosim.lock"
+
+
+def lock_folder(out_dir: str | Path) -> int:
+    """An exclusive lock on a results folder (released by os.close or when the process
+    dies): two processes must never write one run."""
+    descriptor = os.open(Path(out_dir) / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(descriptor)
+        raise CheckpointError(f"another flapcosim process is writing {out_dir}; wait for it or stop it first") from None
+    return descriptor
+
+
 class Checkpointer:
-    """Writes a checkpoint after every `every`-th step (not after the last one)."""
+    """Writes a checkpoint after every `every`-th step (not after the last one).
+
+    The results folder is locked at the first write unless `locked` says the caller
+    holds the lock already (a resume); `close()` releases a lock taken here.
+    """
 
     def __init__(self, out_dir: str | Path, every: int, meta: Mapping[str, Any], writer: ResultsWriter,
-                 statistics: StepStatistics, wall_time_before_s: float = 0.0) -> None:
+                 statistics: StepStatistics, wall_time_before_s: float = 0.0, locked: bool = False) -> None:
         if isinstance(every, bool) or not isinstance(every, int) or every < 1:
             raise CheckpointError(f"--checkpoint-every: {every!r} must be a whole number of steps >= 1")
         self.path = checkpoint_path(out_dir)
@@ -167,6 +187,8 @@ class Checkpointer:
         self.statistics = statistics
         self.wall_time_before_s = wall_time_before_s
         self._started = time.perf_counter()
+        self._locked = locked
+        self._lock: int | None = None
         self.writes = 0
         self.write_time_s = 0.0
         self.bytes_written = 0
@@ -174,8 +196,16 @@ class Checkpointer:
     def due(self, step: int, n_steps: int) -> bool:
         return step % self.every == 0 and step < n_steps
 
+    def close(self) -> None:
+        if self._lock is not None:
+            os.close(self._lock)
+            self._lock = None
+
     def write(self, record: StepRecord, aero: Component, structure: Component, accelerator: Any, weights: np.ndarray) -> None:
         start = time.perf_counter()
+        if not self._locked:
+            self._lock = lock_folder(self.path.parent)
+            self._locked = True
         arrays: dict[str, np.ndarray] = {
             **_prefixed("aero", aero.export_state()),
             **_prefixed("structure", structure.export_state()),

@@ -4,6 +4,9 @@
                   [--aero fmu|in_process] [--mode strong|loose] [--aero-fmu PATH]
                   [--accelerator aitken|constant|iqn-ils]
                   [--fmu-dir DIR] [--duration S] [--no-plots] [--wake-every N] [--log-level LEVEL]
+                  [--checkpoint-every [N]]
+    flapcosim resume RESULTS_DIR      continue a killed or interrupted run from its checkpoint
+    flapcosim sweep SWEEP.toml        the variants of a scenario on Dask (docs/checkpoints_and_sweeps.md)
     flapcosim plot RESULTS_DIR
     flapcosim animate RESULTS_DIR [--output FILE] [--every N] [--fps F]
     flapcosim --version
@@ -33,6 +36,7 @@ from typing import Sequence
 from flapcosim.aerodynamics.vehicle import WAKE_METHODS
 
 from .assembly import FMU_DIR_ENV, REPOSITORY_ROOT, Assembly, assemble
+from .checkpoint import DEFAULT_CHECKPOINT_EVERY, Checkpoint, CheckpointError, ResumePoint
 from .components import ComponentError
 from .coupling import ACCELERATORS, SubIterationCapWarning
 from .flight_data import FlightQuantities
@@ -82,6 +86,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     run.add_argument("--log-level", default="WARNING", type=str.upper, choices=("DEBUG", "INFO", "WARNING", "ERROR"),
                      help="logging level (DEBUG logs |D r| and lambda of every sub-iteration)")
+    run.add_argument("--checkpoint-every", type=_positive_int, nargs="?", const=DEFAULT_CHECKPOINT_EVERY, metavar="N",
+                     help=f"write a checkpoint every N steps (default N: {DEFAULT_CHECKPOINT_EVERY}); see `flapcosim resume`")
+
+    from .resume import add_resume_parser
+    from .sweep import add_sweep_parser
+
+    add_resume_parser(commands)
+    add_sweep_parser(commands)
 
     add_trim_parser(commands)
 
@@ -146,25 +158,31 @@ def _apply_overrides(scenario: Scenario, args: argparse.Namespace) -> Scenario:
 
 
 def execute(scenario: Scenario, quiet: bool = False, plots: bool = True, stream=None, force: bool = False,
-            wake_every: int = 0, vehicle=None) -> tuple[int, bool]:
+            wake_every: int = 0, vehicle=None, checkpoint_every: int | None = None, recipe: dict | None = None,
+            resume_from: Checkpoint | None = None) -> tuple[int, bool]:
     """Run a scenario end to end, writing results; returns (exit status, whether FMUs were loaded).
 
     Nothing is written before the run's first snapshot; `force` replaces the results
     already in the folder, else a folder holding results is left alone (FOLDER-2, ...).
+    `checkpoint_every` (with the run's `recipe`, see resume.py) writes checkpoints;
+    `resume_from` continues from one in the scenario's own folder, appending to its results.
     """
     from flapcosim.aerodynamics.vehicle import load_vehicle
 
+    from .resume import RunContinuity
+
     stream = stream if stream is not None else sys.stderr
-    out_dir = choose_run_folder(scenario.output_dir(), force)
+    out_dir = scenario.output_dir() if resume_from is not None else choose_run_folder(scenario.output_dir(), force)
     problem = _unwritable(out_dir)
     if problem:
         stream.write(f"error: cannot write results to {out_dir}: {problem}\n")
         return EXIT_ERROR, False
     vehicle = vehicle if vehicle is not None else load_vehicle(scenario.vehicle)
-    writer = ResultsWriter(out_dir, FlightQuantities(vehicle), replace_previous=force)
+    writer = ResultsWriter(out_dir, FlightQuantities(vehicle), replace_previous=force and resume_from is None)
     try:
         assembly = assemble(scenario)
-    except (ScenarioError, ComponentError) as exc:
+        continuity = RunContinuity(scenario, out_dir, checkpoint_every, recipe, resume_from, assembly)
+    except (ScenarioError, ComponentError, CheckpointError) as exc:
         stream.write(f"error: {exc}\n")
         return EXIT_USAGE, False
     except Exception as exc:
@@ -174,6 +192,12 @@ def execute(scenario: Scenario, quiet: bool = False, plots: bool = True, stream=
     wake = _wake_recorder(out_dir, assembly, vehicle, scenario.dt, wake_every, picture=plots)
     statistics = StepStatistics()
     progress = ProgressBar(scenario.n_steps, stream=stream)
+    try:
+        wake = continuity.resume_outputs(writer, statistics, progress, wake)
+    except CheckpointError as exc:
+        continuity.close()
+        stream.write(f"error: {exc}\n")
+        return EXIT_USAGE, False
     observers = [writer, statistics] + ([wake] if wake is not None else []) + ([] if quiet else [progress])
     status, message = "error", "the run did not start"
     outcome = None
@@ -193,6 +217,8 @@ def execute(scenario: Scenario, quiet: bool = False, plots: bool = True, stream=
             outcome = run_coupled(
                 assembly.aero, assembly.structure, scenario.initial_state(), scenario.dt, scenario.n_steps,
                 scenario.coupling, observers=observers, keep_records=False, release=scenario.release,
+                checkpoint=continuity.checkpointer(writer, statistics),
+                resume=None if resume_from is None else ResumePoint(resume_from),
             )
         status, message = outcome.status, outcome.message
         if outcome.error is not None and not isinstance(outcome.error, ValueError):
@@ -218,9 +244,11 @@ def execute(scenario: Scenario, quiet: bool = False, plots: bool = True, stream=
             "init_time_s": outcome.init_time_s if outcome is not None else None,
             "D_weights": outcome.weights if outcome is not None else None,
             **statistics.as_dict(),
+            **continuity.summary_fields(time.perf_counter() - started),
         }
         if writer.started:  # a run that never reached its first snapshot leaves no folder
             write_summary(out_dir, payload)
+        continuity.close()
     if plots and writer.rows > 1:
         try:
             from .plots import plot_results
@@ -309,8 +337,11 @@ def _run_command(args: argparse.Namespace) -> tuple[int, bool]:
     except ScenarioError as exc:
         sys.stderr.write(f"error: {exc}\n")
         return EXIT_USAGE, False
+    from .resume import run_recipe
+
     return execute(scenario, quiet=args.quiet, plots=not args.no_plots, force=args.force,
-                   wake_every=args.wake_every, vehicle=vehicle)
+                   wake_every=args.wake_every, vehicle=vehicle, checkpoint_every=args.checkpoint_every,
+                   recipe=run_recipe(path, args))
 
 
 def _animate_command(args: argparse.Namespace) -> int:
@@ -347,7 +378,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _animate_command(args)
     if args.command == "trim":
         return trim_command(args)
-    code, loaded_fmus = _run_command(args)
+    if args.command == "sweep":
+        from .sweep import sweep_command
+
+        return sweep_command(args)
+    if args.command == "resume":
+        from .resume import resume_command
+
+        code, loaded_fmus = resume_command(args)
+    else:
+        code, loaded_fmus = _run_command(args)
     if loaded_fmus and argv is None:
         # Files are closed and streams flushed: skip interpreter teardown on purpose.
         sys.stdout.flush()

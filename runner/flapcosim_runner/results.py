@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import platform
 import sys
 import time
@@ -48,7 +49,7 @@ ITERATION_HEADER = ("step", "k", "residual_norm", "lambda")
 
 PACKAGES = ("flapcosim", "numpy", "numba", "mujoco", "fmpy", "pythonfmu", "matplotlib", "meshio", "imageio")
 # What a run writes into its folder: what `--force` clears before a new run writes there.
-RESULT_FILES = (TIME_HISTORY, ITERATIONS, SUMMARY, "trajectory.png", "attitude.png", "velocity.png", "loads.png",
+RESULT_FILES = (TIME_HISTORY, ITERATIONS, SUMMARY, "checkpoint.fcs", "trajectory.png", "attitude.png", "velocity.png", "loads.png",
                 "coefficients.png", "iterations.png", "convergence.png", "wake_3d.png", "animation.gif")
 RESULT_FOLDERS = ("vtk",)
 
@@ -134,6 +135,32 @@ class ResultsWriter:
     def _flush(self) -> None:
         self._history.flush()
         self._iterations.flush()
+
+    def resume_at(self, offsets: dict[str, int]) -> None:
+        """Continue an interrupted run's files: cut them back to what `offsets()` said, then append."""
+        for name in (TIME_HISTORY, ITERATIONS):
+            with (self.out_dir / name).open("r+b") as handle:
+                handle.truncate(int(offsets[name]))
+        self._history = (self.out_dir / TIME_HISTORY).open("a", newline="")
+        self._iterations = (self.out_dir / ITERATIONS).open("a", newline="")
+        self._history_csv = csv.writer(self._history)
+        self._iterations_csv = csv.writer(self._iterations)
+        self.rows = int(offsets["rows"])
+        if self.flight is not None:  # the summary's initial flight block, from row 0 as written
+            with (self.out_dir / TIME_HISTORY).open(newline="") as handle:
+                reader = csv.reader(handle)
+                header, first = next(reader), next(reader)
+            row = dict(zip(header, first))
+            state = np.array([float(row[c]) for c in STATE_COLUMNS])
+            load = np.array([float(row[c]) for c in LOAD_COLUMNS])
+            self.first_flight = self.flight.values(float(row["t_s"]), state, load)
+
+    def offsets(self) -> dict[str, int]:
+        """Bytes in each file (made durable first) and rows so far: where a resume cuts back to."""
+        self._flush()
+        for handle in (self._history, self._iterations):
+            os.fsync(handle.fileno())
+        return {TIME_HISTORY: self._history.tell(), ITERATIONS: self._iterations.tell(), "rows": self.rows}
 
     def _flight_cells(self, t: float, state: np.ndarray, load: np.ndarray) -> list[str]:
         if self.flight is None:

@@ -10,13 +10,16 @@ results equal an uninterrupted run's (wall-time columns aside).
 from __future__ import annotations
 
 import argparse
-import fcntl
 import json
+import logging
 import os
 import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from .adapters import InProcessAero
 from .assembly import FMU_DIR_ENV
 from .checkpoint import (
     CHECKPOINT_FILE,
@@ -26,13 +29,14 @@ from .checkpoint import (
     check_checkpointable,
     checkpoint_path,
     file_sha256,
+    lock_folder,
     read_checkpoint,
     restore_statistics,
 )
-from .components import Component
 from .results import SUMMARY, ResultsWriter, StepStatistics
 from .scenario import Scenario, ScenarioError, load_scenario
 
+LOGGER = logging.getLogger("flapcosim_runner.resume")
 OVERRIDE_KEYS = ("mode", "accelerator", "structure", "aero", "aero_fmu", "duration")
 
 
@@ -48,7 +52,7 @@ def run_recipe(scenario_path: str | Path, args: argparse.Namespace) -> dict[str,
     overrides["structure"] = _absolute_if_path(overrides["structure"])
     overrides["aero_fmu"] = None if overrides["aero_fmu"] is None else str(Path(overrides["aero_fmu"]).resolve())
     return {"scenario_file": str(Path(scenario_path).resolve()), "overrides": overrides,
-            "fmu_dir": os.environ.get(FMU_DIR_ENV)}
+            "wake_every": int(getattr(args, "wake_every", 0) or 0), "fmu_dir": os.environ.get(FMU_DIR_ENV)}
 
 
 def scenario_from_recipe(recipe: dict[str, Any], out_dir: str | Path) -> Scenario:
@@ -67,26 +71,11 @@ def _input_hashes(scenario: Scenario) -> dict[str, str]:
     return {role: file_sha256(path) for role, path in files.items()}
 
 
-LOCK_FILE = ".flapcosim.lock"
-
-
-def _lock_folder(out_dir: Path) -> int:
-    """An exclusive lock on the results folder: two processes must never write one run."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    descriptor = os.open(out_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        os.close(descriptor)
-        raise CheckpointError(f"another flapcosim process is writing {out_dir}; wait for it or stop it first") from None
-    return descriptor
-
-
 class RunContinuity:
-    """What `execute` needs for checkpoints: fresh-run clean-up, resume offsets, the Checkpointer."""
+    """What `execute` needs for checkpoints: the capability check, the resumed outputs, the Checkpointer."""
 
     def __init__(self, scenario: Scenario, out_dir: Path, every: int | None, recipe: dict[str, Any] | None,
-                 resume_from: Checkpoint | None) -> None:
+                 resume_from: Checkpoint | None, assembly: Any) -> None:
         self.scenario = scenario
         self.out_dir = Path(out_dir)
         self.every = every
@@ -94,16 +83,13 @@ class RunContinuity:
         self.resume_from = resume_from
         self._checkpointer: Checkpointer | None = None
         self._lock: int | None = None
-        if every is not None or resume_from is not None:
-            self._lock = _lock_folder(self.out_dir)
-        if resume_from is None:
-            # A fresh run replaces the results: an older checkpoint or summary no longer fits them.
-            for stale in (checkpoint_path(self.out_dir), self.out_dir / SUMMARY):
-                stale.unlink(missing_ok=True)
-
-    @property
-    def results_offsets(self) -> dict[str, int] | None:
-        return None if self.resume_from is None else self.resume_from.meta["results_offsets"]
+        if every is not None:
+            check_checkpointable(assembly.aero, assembly.structure)
+            if recipe is None:
+                raise CheckpointError("checkpoints need the run's recipe (scenario file and overrides) to resume from")
+        self._in_process_aero = isinstance(assembly.aero, InProcessAero)
+        if resume_from is not None:
+            self._lock = lock_folder(self.out_dir)
 
     @property
     def resumed_from_steps(self) -> list[int]:
@@ -115,20 +101,34 @@ class RunContinuity:
     def wall_time_before_s(self) -> float:
         return 0.0 if self.resume_from is None else float(self.resume_from.meta["wall_time_s"])
 
-    def restore_progress(self, statistics: StepStatistics, progress: Any) -> None:
-        if self.resume_from is not None:
-            restore_statistics(statistics, self.resume_from.section("statistics"))
-            progress.done = self.resume_from.step
-            progress.iterations = sum(statistics.iterations)
-            progress.capped = len(statistics.capped_steps)
+    def resume_outputs(self, writer: ResultsWriter, statistics: StepStatistics, progress: Any, wake: Any) -> Any:
+        """On a resume: the results files cut back and reopened, the statistics and the
+        progress bar at step n, the wake output carried on; returns the wake observer."""
+        ckpt = self.resume_from
+        if ckpt is None:
+            return wake
+        try:
+            writer.resume_at(ckpt.meta["results_offsets"])
+        except (OSError, StopIteration, KeyError, ValueError) as exc:
+            raise CheckpointError(f"{self.out_dir}: the results files do not fit the checkpoint ({exc})") from None
+        restore_statistics(statistics, ckpt.section("statistics"))
+        progress.done = ckpt.step
+        progress.iterations = sum(statistics.iterations)
+        progress.capped = len(statistics.capped_steps)
+        if wake is None:
+            return None
+        if not self._in_process_aero:
+            # The FMU path rebuilds the wake by replaying every state from t0; a resume
+            # has no replay to continue.
+            LOGGER.warning("resume: the wake output (VTK frames, wake_3d.png) is not continued when the "
+                           "aerodynamics runs as an FMU")
+            return None
+        _continue_wake(wake, self.out_dir, ckpt.step)
+        return wake
 
-    def checkpointer(self, aero: Component, structure: Component, writer: ResultsWriter,
-                     statistics: StepStatistics) -> Checkpointer | None:
+    def checkpointer(self, writer: ResultsWriter, statistics: StepStatistics) -> Checkpointer | None:
         if self.every is None:
             return None
-        check_checkpointable(aero, structure)
-        if self.recipe is None:
-            raise CheckpointError("checkpoints need the run's recipe (scenario file and overrides) to resume from")
         meta = {
             "recipe": self.recipe,
             "checkpoint_every": self.every,
@@ -137,11 +137,14 @@ class RunContinuity:
             "input_sha256": _input_hashes(self.scenario),
             "resumed_from_steps": self.resumed_from_steps,
         }
-        self._checkpointer = Checkpointer(self.out_dir, self.every, meta, writer, statistics, self.wall_time_before_s)
+        self._checkpointer = Checkpointer(self.out_dir, self.every, meta, writer, statistics, self.wall_time_before_s,
+                                          locked=self._lock is not None)
         return self._checkpointer
 
     def close(self) -> None:
-        """Release the results folder (the lock also goes when the process dies)."""
+        """Release the results folder (a lock also goes when the process dies)."""
+        if self._checkpointer is not None:
+            self._checkpointer.close()
         if self._lock is not None:
             os.close(self._lock)
             self._lock = None
@@ -157,6 +160,28 @@ class RunContinuity:
                 "bytes": c.bytes_written, "file": str(c.path),
             }
         return fields
+
+
+def _continue_wake(wake: Any, out_dir: Path, step: int) -> None:
+    """Give the in-process wake recorder what it had at `step`: the trajectory so far and
+    the VTK frames already written (the .pvd collections list them again)."""
+    import csv
+
+    from .results import TIME_HISTORY
+
+    times: dict[int, float] = {}
+    with (out_dir / TIME_HISTORY).open(newline="") as handle:
+        for row in csv.DictReader(handle):
+            n = int(row["step"])
+            if n > step:
+                break
+            times[n] = float(row["t_s"])
+            wake.trajectory.append(np.array([float(row["p_x_m"]), float(row["p_y_m"]), float(row["p_z_m"])]))
+    for n in sorted(times):
+        lattice, sheet = f"lattice_{n:06d}.vtu", f"wake_{n:06d}.vtu"
+        if (wake.folder / lattice).is_file() and (wake.folder / sheet).is_file():
+            wake._lattice.append((times[n], lattice))
+            wake._wake.append((times[n], sheet))
 
 
 def run_is_complete(out_dir: str | Path) -> bool:
@@ -196,6 +221,7 @@ def resume(out_dir: str | Path, quiet: bool = False, plots: bool = True, checkpo
     if not quiet:
         stream.write(f"resuming {out_dir} at step {checkpoint.step}/{scenario.n_steps}\n")
     return execute(scenario, quiet=quiet, plots=plots, stream=stream, checkpoint_every=every,
+                   wake_every=int(checkpoint.meta["recipe"].get("wake_every", 0)),
                    recipe=checkpoint.meta["recipe"], resume_from=checkpoint)
 
 

@@ -47,7 +47,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .checkpoint import CHECKPOINT_FILE, DEFAULT_CHECKPOINT_EVERY
-from .resume import run_is_complete
+from .resume import OVERRIDE_KEYS, run_is_complete
 from .scenario import ScenarioError, load_scenario
 from .toml_out import dumps
 
@@ -318,9 +318,11 @@ def run_case(case_dir: str, checkpoint_every: int, threads: int = 1, plots: bool
             scenario_file = folder / CASE_SCENARIO
             scenario = load_scenario(scenario_file).with_overrides(output=folder)
             recipe = {"scenario_file": str(scenario_file.resolve()),
-                      "overrides": {"duration": None, "mode": None, "structure": None, "aero": None, "aero_fmu": None},
+                      "overrides": dict.fromkeys(OVERRIDE_KEYS), "wake_every": 0,
                       "fmu_dir": os.environ.get("FLAPCOSIM_FMU_DIR")}
-            code, _ = execute(scenario, quiet=True, plots=plots, stream=log, checkpoint_every=checkpoint_every, recipe=recipe)
+            # force: the case folder belongs to the sweep; a cut-short first attempt is replaced.
+            code, _ = execute(scenario, quiet=True, plots=plots, stream=log, force=True,
+                              checkpoint_every=checkpoint_every, recipe=recipe)
     except Exception as exc:  # reported in the sweep table, never a lost worker
         return {"case": folder.name, "status": "error", "skipped": False, "exit": 1, "log": f"{type(exc).__name__}: {exc}"}
     status = "ok" if code == 0 else "error"
