@@ -99,15 +99,18 @@ def kill_at_random_step(args: list[str], out: Path, n_steps: int, env: dict | No
 def test_in_process_run_killed_at_a_random_step_resumes_bit_identically(tmp_path: Path) -> None:
     scenario = write_case(tmp_path, duration=0.1)  # 20 steps
     reference, killed = tmp_path / "reference", tmp_path / "killed"
-    assert main(["run", str(scenario), "--out", str(reference), "--quiet", "--no-plots"]) == 0
+    wake = ["--wake-every", "4"]  # the VTK wake series carries on across the resume
+    assert main(["run", str(scenario), "--out", str(reference), "--quiet", "--no-plots", *wake]) == 0
     kill_after = kill_at_random_step(
-        ["run", str(scenario), "--out", str(killed), "--quiet", "--no-plots", "--checkpoint-every", "3"], killed, 20)
+        ["run", str(scenario), "--out", str(killed), "--quiet", "--no-plots", "--checkpoint-every", "3", *wake], killed, 20)
     assert not (killed / "summary.json").exists()
     checkpoint_step = read_checkpoint(killed / CHECKPOINT_FILE).step
     assert 3 <= checkpoint_step <= kill_after + 1 and checkpoint_step % 3 == 0
     assert main(["resume", str(killed), "--quiet", "--no-plots"]) == 0
     assert physics_rows(killed) == physics_rows(reference), f"killed after {kill_after} steps"
     assert physics_rows(killed, "iterations.csv") == physics_rows(reference, "iterations.csv")
+    for name in ("wake.pvd", "lattice.pvd", "wake_000020.vtu"):
+        assert (killed / "vtk" / name).read_bytes() == (reference / "vtk" / name).read_bytes(), name
     summary = json.loads((killed / "summary.json").read_text())
     assert summary["status"] == "ok" and summary["steps_done"] == 20
     assert summary["resumed_from_steps"] == [checkpoint_step]
