@@ -27,7 +27,6 @@ from .checkpoint import (
     CheckpointError,
     Checkpointer,
     check_checkpointable,
-    checkpoint_path,
     file_sha256,
     lock_folder,
     read_checkpoint,

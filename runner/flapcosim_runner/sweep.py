@@ -30,7 +30,6 @@ the task elsewhere.
 from __future__ import annotations
 
 import argparse
-import copy
 import csv
 import io
 import itertools
@@ -42,7 +41,7 @@ import time
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
