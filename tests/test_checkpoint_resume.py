@@ -54,7 +54,9 @@ duration = {duration}
 [initial]
 velocity = [8.0, 0.0, 0.3]
 euler_deg = [1.0, 2.0, 3.0]
-omega = [0.1, -0.2, 0.05]
+omega = [0.0, 0.0, 0.0]   # the release holds the attitude
+[release]                 # two prescribed steps first: a resume continues the coupled phase
+prescribed_steps = 2
 [structure]
 kind = "mujoco"
 [aerodynamics]
@@ -82,6 +84,10 @@ def kill_at_random_step(args: list[str], out: Path, n_steps: int, env: dict | No
     """Start a run, SIGKILL it once it has written a random number of steps; returns that number."""
     seed = int.from_bytes(os.urandom(4), "little")
     kill_after = random.Random(seed).randint(5, n_steps - 3)
+    # A killed process cannot remove the FMUs it extracted: keep them in the test's folder.
+    scratch = out.parent / "killed_tmp"
+    scratch.mkdir(exist_ok=True)
+    env = dict(env if env is not None else os.environ, TMPDIR=str(scratch))
     process = subprocess.Popen([*FLAPCOSIM, *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
     history = out / "time_history.csv"
     deadline = time.monotonic() + 300

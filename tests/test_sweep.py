@@ -59,7 +59,7 @@ def single_run(scenario: Path, out: Path) -> None:
 
 
 def test_four_cases_on_two_workers_equal_single_runs_and_a_restart_skips_them(client, tmp_path: Path) -> None:
-    sweep = load_sweep(write_sweep(tmp_path, duration=0.02), output=tmp_path / "out")
+    sweep = load_sweep(write_sweep(tmp_path, duration=0.03), output=tmp_path / "out")
     assert [c.name for c in sweep.cases] == ["case_000", "case_001", "case_002", "case_003"]
     outcome = run_sweep(sweep, client=client)
     assert outcome.ok, outcome.results
@@ -124,7 +124,7 @@ def test_bad_sweep_fields_are_named(tmp_path: Path, capsys: pytest.CaptureFixtur
 
 
 def test_sweep_command_attaches_to_a_running_scheduler(client, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    path = write_sweep(tmp_path, duration=0.01, grid='[grid]\n"initial.velocity" = [[7.0, 0.0, 0.0], [9.0, 0.0, 0.0]]\n')
+    path = write_sweep(tmp_path, duration=0.02, grid='[grid]\n"initial.velocity" = [[7.0, 0.0, 0.0], [9.0, 0.0, 0.0]]\n')
     assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--scheduler", client.scheduler.address]) == 0
     captured = capsys.readouterr()
     assert "2 case(s) on 2 Dask worker(s); dashboard: http" in captured.err and "2/2 cases ok" in captured.out

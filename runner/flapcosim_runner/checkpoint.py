@@ -136,6 +136,7 @@ def check_checkpointable(aero: Component, structure: Component) -> None:
 
 def statistics_arrays(statistics: StepStatistics) -> dict[str, np.ndarray]:
     return {
+        "steps": np.array(statistics.steps, dtype=np.int64),  # prescribed steps included
         "iterations": np.array(statistics.iterations, dtype=np.int64),
         "residuals": np.array(statistics.residuals, dtype=float),
         "mismatch": np.array(statistics.mismatch, dtype=float),
@@ -150,7 +151,7 @@ def restore_statistics(statistics: StepStatistics, arrays: Mapping[str, np.ndarr
     statistics.residuals = [float(v) for v in arrays["residuals"]]
     statistics.mismatch = [float(v) for v in arrays["mismatch"]]
     statistics.capped_steps = [int(v) for v in arrays["capped_steps"]]
-    statistics.steps = len(statistics.iterations)
+    statistics.steps = int(arrays["steps"])
     statistics.times = {str(k): float(v) for k, v in zip(arrays["time_names"], arrays["time_values"])}
 
 
