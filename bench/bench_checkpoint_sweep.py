@@ -3,8 +3,8 @@
     python bench/bench_checkpoint_sweep.py [--duration 1.0] [--fmu-duration 0.25]
                                            [--probe-every 10] [--workers N] [--fmu-dir build]
 
-1. Checkpoint cost: models/default_flapper.toml, in process (--duration) and through
-   both FMUs (--fmu-duration), written every --probe-every steps so that there are
+1. Checkpoint cost: the flapping vehicle of models/flapper.toml from 8 m/s, in process
+   (--duration) and through both FMUs (--fmu-duration), written every --probe-every steps so that there are
    enough writes to average. Prints the mean time and size of one write, and the share
    of the run's wall time that checkpoints take at the default interval
    (DEFAULT_CHECKPOINT_EVERY steps): writes at that interval x mean write time / the
@@ -13,7 +13,9 @@
    LocalCluster (workers = cores unless --workers), against the same 4 cases run one
    after another as separate `flapcosim run` processes (what a shell loop does). Both
    are timed end to end (cluster start and process start-up included). A third figure
-   runs the 4 cases one after another inside one process (start-up paid once).
+   runs the 4 cases one after another inside one process (start-up paid once). The
+   same is repeated with the cases flying --sweep-durations seconds (default 3 s), where
+   the cluster's start-up weighs less.
 
 Each run is a subprocess (a process that loaded pythonfmu FMUs can abort at exit).
 """
@@ -41,10 +43,29 @@ def flapcosim(args: list[str], env: dict[str, str]) -> float:
     return time.perf_counter() - start
 
 
+# The flapping vehicle of models/flapper.toml from 8 m/s (the default run before the
+# trimmed one), both components as FMUs unless overridden; no release.
+FLAPPER_SCENARIO = f"""
+[scenario]
+vehicle = "{MODELS / 'flapper.toml'}"
+dt = 0.005
+duration = 1.0
+[initial]
+euler_deg = [0.0, 2.0, 0.0]
+velocity = [8.0, 0.0, 0.0]
+[structure]
+kind = "mujoco_fmu"
+[aerodynamics]
+kind = "fmu"
+"""
+
+
 def checkpoint_cost(label: str, extra: list[str], duration: float, every: int, out: Path, env: dict[str, str]) -> None:
     from flapcosim_runner.checkpoint import DEFAULT_CHECKPOINT_EVERY
 
-    flapcosim(["run", str(MODELS / "default_flapper.toml"), "--out", str(out), "--quiet", "--no-plots",
+    scenario = out.parent / "flapper_scenario.toml"
+    scenario.write_text(FLAPPER_SCENARIO)
+    flapcosim(["run", str(scenario), "--out", str(out), "--quiet", "--no-plots",
                "--duration", str(duration), "--checkpoint-every", str(every), *extra], env)
     summary = json.loads((out / "summary.json").read_text())
     writes = summary["checkpoint"]["writes"]
@@ -59,15 +80,30 @@ def checkpoint_cost(label: str, extra: list[str], duration: float, every: int, o
           f"checkpoints take {100 * share:.2f} % of the wall time")
 
 
-def sweep_throughput(workers: int | None, root: Path, env: dict[str, str]) -> None:
+def sweep_file(root: Path, duration: float | None) -> Path:
+    """models/example_sweep.toml, or a copy whose cases fly `duration` seconds."""
+    source = MODELS / "example_sweep.toml"
+    if duration is None:
+        return source
+    lines = source.read_text().splitlines()
+    lines = [f'"scenario.duration" = {duration!r}' if line.startswith('"scenario.duration"') else line for line in lines]
+    lines = [f'scenario = "{MODELS / "default_flapper.toml"}"' if line.startswith("scenario =") else line for line in lines]
+    path = root / "example_sweep_longer.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def sweep_throughput(workers: int | None, root: Path, env: dict[str, str], duration: float | None = None) -> None:
     from flapcosim_runner.sweep import CASE_SCENARIO, load_sweep
 
-    sweep_out = root / "sweep"
-    args = ["sweep", str(MODELS / "example_sweep.toml"), "--out", str(sweep_out)]
+    sweep_out = root / f"sweep_{duration}"
+    root = root / f"runs_{duration}"
+    spec = sweep_file(root.parent, duration)
+    args = ["sweep", str(spec), "--out", str(sweep_out)]
     if workers:
         args += ["--workers", str(workers)]
     parallel = flapcosim(args, env)
-    cases = load_sweep(MODELS / "example_sweep.toml", output=sweep_out).cases
+    cases = load_sweep(spec, output=sweep_out).cases
     start = time.perf_counter()
     for case in cases:
         flapcosim(["run", str(sweep_out / case.name / CASE_SCENARIO), "--out", str(root / "sequential" / case.name),
@@ -88,7 +124,8 @@ def sweep_throughput(workers: int | None, root: Path, env: dict[str, str]) -> No
         raise SystemExit(f"sequential in one process failed:\n{done.stderr}")
     single = time.perf_counter() - start
     n = len(cases)
-    print(f"sweep of {n} cases ({workers or os.cpu_count()} Dask workers): {parallel:.1f} s = {60 * n / parallel:.1f} cases/min; "
+    flown = "as shipped" if duration is None else f"{duration} s of flight each"
+    print(f"sweep of {n} cases ({flown}, {workers or os.cpu_count()} Dask workers): {parallel:.1f} s = {60 * n / parallel:.1f} cases/min; "
           f"sequential `flapcosim run` processes: {sequential:.1f} s = {60 * n / sequential:.1f} cases/min "
           f"(ratio {sequential / parallel:.2f}x); sequential in one process: {single:.1f} s = "
           f"{60 * n / single:.1f} cases/min (ratio {single / parallel:.2f}x)")
@@ -101,6 +138,8 @@ def main() -> None:
     parser.add_argument("--probe-every", type=int, default=10)
     parser.add_argument("--workers", type=int)
     parser.add_argument("--fmu-dir", default=str(ROOT / "build"))
+    parser.add_argument("--sweep-durations", type=float, nargs="*", default=[3.0],
+                        help="also time the example's cases flying this long (s); the shipped example always runs")
     parser.add_argument("--skip", choices=("checkpoints", "sweep"), action="append", default=[])
     args = parser.parse_args()
     env = dict(os.environ, FLAPCOSIM_FMU_DIR=str(Path(args.fmu_dir).resolve()))
@@ -113,6 +152,8 @@ def main() -> None:
             checkpoint_cost("both FMUs", [], args.fmu_duration, max(1, args.probe_every // 2), root / "fmus", env)
         if "sweep" not in args.skip:
             sweep_throughput(args.workers, root, env)
+            for duration in args.sweep_durations:
+                sweep_throughput(args.workers, root, env, duration)
 
 
 if __name__ == "__main__":
