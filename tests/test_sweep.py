@@ -38,7 +38,8 @@ checkpoint_every = {every}
 def client():
     from dask.distributed import Client, LocalCluster
 
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0")
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
+                           env={"NUMBA_NUM_THREADS": "1"})
     with Client(cluster) as dask_client:
         yield dask_client
     cluster.close()

@@ -36,7 +36,7 @@ from .results import SUMMARY, ResultsWriter, StepStatistics
 from .scenario import Scenario, ScenarioError, load_scenario
 
 LOGGER = logging.getLogger("flapcosim_runner.resume")
-OVERRIDE_KEYS = ("mode", "accelerator", "structure", "aero", "aero_fmu", "duration")
+OVERRIDE_KEYS = ("mode", "accelerator", "structure", "aero", "aero_fmu", "duration", "wake_method")
 
 
 def _absolute_if_path(value: str | None) -> str | None:
@@ -55,11 +55,15 @@ def run_recipe(scenario_path: str | Path, args: argparse.Namespace) -> dict[str,
 
 
 def scenario_from_recipe(recipe: dict[str, Any], out_dir: str | Path) -> Scenario:
-    from .cli import _apply_overrides
+    from .cli import _apply_overrides, build_parser
 
     if recipe.get("fmu_dir") and not os.environ.get(FMU_DIR_ENV):
         os.environ[FMU_DIR_ENV] = recipe["fmu_dir"]
-    namespace = argparse.Namespace(**{key: recipe["overrides"].get(key) for key in OVERRIDE_KEYS}, out=str(out_dir))
+    # `run`'s own defaults for every option, then what the run was given.
+    namespace = build_parser().parse_args(["run"])
+    for key, value in recipe["overrides"].items():
+        setattr(namespace, key, value)
+    namespace.out = str(out_dir)
     return _apply_overrides(load_scenario(recipe["scenario_file"]), namespace)
 
 

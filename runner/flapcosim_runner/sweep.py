@@ -4,7 +4,7 @@
     scenario = "default_flapper.toml"   # the base scenario, relative to this file
     output = "results/my_sweep"         # root folder: one results folder per case
     checkpoint_every = 50               # steps between checkpoints of each case
-    threads_per_case = 1                # numba threads inside each case
+    threads_per_case = 1                # numba threads of each LocalCluster worker
     case_plots = false                  # each case's own PNG plots
     outputs = ["CL_mean", "CD_mean", "final_speed_m_s", "mean_K", "wall_time_s"]   # optional
 
@@ -293,8 +293,12 @@ def prepare_cases(sweep: Sweep) -> list[Path]:
 # ---------------------------------------------------------------------------------------
 # one case, on a Dask worker
 # ---------------------------------------------------------------------------------------
-def run_case(case_dir: str, checkpoint_every: int, threads: int = 1, plots: bool = False) -> dict[str, Any]:
-    """Run, resume or skip one case folder; never raises (the status says what happened)."""
+def run_case(case_dir: str, checkpoint_every: int, plots: bool = False) -> dict[str, Any]:
+    """Run, resume or skip one case folder; never raises (the status says what happened).
+
+    numba's thread count is the worker process's NUMBA_NUM_THREADS (set when the
+    LocalCluster starts its workers): changing it inside a process that hosts the aero
+    FMU can crash pythonfmu's native layer."""
     from .cli import execute
     from .resume import resume
 
@@ -302,12 +306,6 @@ def run_case(case_dir: str, checkpoint_every: int, threads: int = 1, plots: bool
     if run_is_complete(folder):
         return {"case": folder.name, "status": "ok", "skipped": True, "exit": 0, "log": ""}
     (folder / CASE_WORKER_PID).write_text(f"{os.getpid()}\n")
-    try:
-        import numba
-
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-    except Exception:  # numba is a dependency; a missing threading layer must not stop the case
-        pass
     log = io.StringIO()
     resumed = (folder / CHECKPOINT_FILE).is_file()
     try:
@@ -475,13 +473,15 @@ class SweepOutcome:
         return all(r.get("status") == "ok" for r in self.results.values())
 
 
-def open_client(scheduler: str | None = None, workers: int | None = None) -> tuple[Any, Any]:
-    """A Client on `scheduler`, or on a new LocalCluster (processes, one thread each)."""
+def open_client(scheduler: str | None = None, workers: int | None = None, numba_threads: int = 1) -> tuple[Any, Any]:
+    """A Client on `scheduler`, or on a new LocalCluster (processes, one task thread
+    each, `numba_threads` numba threads each)."""
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
         return Client(scheduler), None
-    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True)
+    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                           env={"NUMBA_NUM_THREADS": str(numba_threads)})
     return Client(cluster), cluster
 
 
@@ -502,7 +502,7 @@ def run_sweep(sweep: Sweep, client: Any = None, scheduler: str | None = None, wo
     own_client, cluster = None, None
     if pending:
         if client is None:
-            own_client, cluster = open_client(scheduler, workers)
+            own_client, cluster = open_client(scheduler, workers, sweep.threads_per_case)
             client = own_client
         dashboard = getattr(client, "dashboard_link", None)
         stream.write(f"{len(pending)} case(s) on {len(client.scheduler_info()['workers'])} Dask worker(s); dashboard: {dashboard}\n")
@@ -510,7 +510,7 @@ def run_sweep(sweep: Sweep, client: Any = None, scheduler: str | None = None, wo
         from dask.distributed import as_completed
 
         futures = {
-            client.submit(run_case, str(folder), sweep.checkpoint_every, sweep.threads_per_case, sweep.case_plots,
+            client.submit(run_case, str(folder), sweep.checkpoint_every, sweep.case_plots,
                           key=f"flapcosim-case-{case.name}-{os.getpid()}-{time.time_ns()}", pure=False): case
             for case, folder in pending
         }
