@@ -1,7 +1,6 @@
 """The aerodynamics FMU through fmpy: validation, bit-equality with the core, rollback, errors."""
 from __future__ import annotations
 
-import importlib.util
 import json
 import shutil
 import subprocess
@@ -32,12 +31,23 @@ def test_build_layout_and_model_description(aero_fmu):
         assert "resources/flapcosim_aero_fmu.py" in names
         assert zf.read("resources/slavemodule.txt").decode().strip() == "flapcosim_aero_fmu"
         assert "resources/flapcosim_aero_vehicle/vehicle_a.toml" in names
-        assert not any(n.startswith("resources/flapcosim/") for n in names), "flapcosim must not be bundled"
-        # linux64: the status shim in front of pythonfmu's renamed library, told fmu.error's VR
-        assert {"binaries/linux64/FlapcosimAero.so", "binaries/linux64/FlapcosimAero_pythonfmu.so"} <= names
-        assert "error_flag_vr = 31" in zf.read("resources/flapcosim_status.txt").decode()
+        # self-contained: flapcosim's FMI library, a Python runtime with flapcosim, numpy and
+        # numba, the kernels compiled at build time; nothing of pythonfmu's binaries
+        runtime = "resources/flapcosim_runtime/"
+        assert [n for n in names if n.startswith("binaries/")] == ["binaries/linux64/FlapcosimAero.so"]
+        assert {runtime + "bin/python3", runtime + "BUILD_ID",
+                runtime + "lib/python3.11/site-packages/flapcosim/aerodynamics/solver.py",
+                runtime + "lib/python3.11/site-packages/numba/__init__.py",
+                runtime + "lib/python3.11/site-packages/numpy/__init__.py"} <= names
+        assert any(n.startswith(runtime + "numba_cache/") and n.endswith(".nbi") for n in names)
+        assert "resources/flapcosim_status.txt" not in names
+        modes = {info.filename: (info.external_attr >> 16) & 0o777 for info in zf.infolist()}
+        assert modes[runtime + "bin/python3"] == 0o755
+        assert all(mode & 0o444 == 0o444 for mode in modes.values())  # world-readable
+    assert fmu.stat().st_mode & 0o777 == 0o644
     md = fmpy.read_model_description(str(fmu))
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    assert not md.coSimulation.needsExecutionTool
     by_vr = {v.valueReference: v for v in md.modelVariables}
     for vr, name in enumerate(("state.p[1]", "state.p[2]", "state.p[3]", "state.theta[1]", "state.theta[2]",
                                "state.theta[3]", "state.v[1]", "state.v[2]", "state.v[3]", "state.omega[1]",
@@ -254,25 +264,18 @@ def test_vehicle_file_parameter_absolute_and_cwd_relative(aero_fmu, tmp_path, mo
         inst.close()
 
 
-def _structure_builder_available() -> bool:
-    try:
-        return importlib.util.find_spec("flapcosim.slaves.build_structure_fmus") is not None
-    except ImportError:
-        return False
-
-
-@pytest.mark.skipif(not _structure_builder_available(), reason="structure FMU builder not in this tree yet")
 def test_aero_and_mujoco_fmus_in_one_process(aero_fmu, tmp_path):
     fmu, vehicle = aero_fmu
-    result = subprocess.run([sys.executable, "-m", "flapcosim.slaves.build_structure_fmus", str(tmp_path)],
-                            capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stdout + result.stderr
-    body_fmu = tmp_path / "flapcosim_mujoco_body.fmu"
-    assert body_fmu.is_file(), list(tmp_path.iterdir())
+    body_fmu = Path(__file__).resolve().parents[1] / "build" / "flapcosim_mujoco_body.fmu"
+    if not body_fmu.is_file():  # make test builds it first; a bare pytest run builds it here
+        result = subprocess.run([sys.executable, "-m", "flapcosim.slaves.build_structure_fmus", str(tmp_path)],
+                                capture_output=True, text=True, timeout=300)
+        assert result.returncode == 0, result.stdout + result.stderr
+        body_fmu = tmp_path / "flapcosim_mujoco_body.fmu"
     _, _, ref = in_process_run(vehicle, 5)
     md = fmpy.read_model_description(str(body_fmu))
     body_vr = {v.name: v.valueReference for v in md.modelVariables}
-    unzipped = fmpy.extract(str(body_fmu))
+    unzipped = fmpy.extract(str(body_fmu), unzipdir=str(tmp_path / "body"))
 
     def start_body():
         body = fmpy.instantiate_fmu(unzipped, md)
@@ -318,7 +321,7 @@ def _expect_error(inst: FmuInstance, t: float, dt: float, x: np.ndarray, *fragme
     inst.slave.setReal(STATE_VRS, list(x))
     with pytest.raises(FMICallException) as info:
         inst.slave.doStep(t, dt)
-    # fmi2Error: the status shim turns pythonfmu's Discard (do_step() -> False) into Error
+    # fmi2Error (not Discard, not Fatal): the FMU stays usable
     assert info.value.status == FMI2_ERROR
     assert inst.slave.getInteger([inst.vr["fmu.error"]]) == [1]
     new = inst.messages[before:]
@@ -399,14 +402,15 @@ def test_bad_vehicle_file_is_an_error_not_fatal(aero_fmu, tmp_path, case, fragme
     inst = FmuInstance(fmu)
     with pytest.raises(FMICallException) as info:
         inst.initialize(prescribed_state(0), vehicle_file=str(path))
-    assert info.value.status == FMI2_ERROR  # the status shim reads fmu.error after exitInitializationMode
+    assert info.value.status == FMI2_ERROR
     assert inst.slave.getInteger([inst.vr["fmu.error"]]) == [1]
     errors = inst.errors()
     assert len(errors) == 1, inst.messages
     for fragment in fragments:
         assert fragment in errors[0], (fragment, errors[0])
     assert np.all(np.isnan(inst.loads()))
-    _expect_error(inst, 0.0, DT, prescribed_state(1), *fragments)
+    # still in initialization mode: a doStep there is refused as such
+    _expect_error(inst, 0.0, DT, prescribed_state(1), "fmi2DoStep is not allowed in initialization mode")
     inst.close()
 
 
@@ -419,19 +423,21 @@ def test_bad_initial_state_is_an_error(aero_fmu):
         inst.initialize(x0)
     assert info.value.status == FMI2_ERROR
     assert len(inst.errors()) == 1 and "pitch theta" in inst.errors()[0] and "initial state" in inst.errors()[0]
-    _expect_error(inst, 0.0, DT, prescribed_state(1), "initialization failed")
+    _expect_error(inst, 0.0, DT, prescribed_state(1), "fmi2DoStep is not allowed in initialization mode")
     inst.close()
 
 
-def test_log_reaches_callback_only_with_logging_on(aero_fmu):
-    """pythonfmu forwards the slave's log only when instantiated with loggingOn=True."""
+def test_without_logging_only_warnings_and_errors_reach_the_callback(aero_fmu):
+    """loggingOn=False silences the info messages; an error still says why it happened."""
     fmu, _ = aero_fmu
     inst = FmuInstance(fmu, logging=False)
     inst.initialize(prescribed_state(0))
+    assert inst.messages == []  # "initialized: ..." is an fmi2OK message
     inst.slave.setReal(STATE_VRS, list(prescribed_state(1)))
     with pytest.raises(FMICallException):
         inst.slave.doStep(0.0, 3 * DT)
-    assert inst.messages == []
+    assert [s for s, _ in inst.messages] == [FMI2_ERROR]
+    assert "communication step size" in inst.messages[0][1]
     inst.close()
 
 
@@ -470,11 +476,14 @@ def test_reset_after_failed_initialization_and_fixed_parameters(aero_fmu):
     inst.initialize(prescribed_state(0))
     assert inst.slave.getInteger([inst.vr["fmu.error"]]) == [0]
     assert len(inst.errors()) == 1
-    # dt and vehicle_file are fixed: changes after initialization are ignored with a warning
-    inst.slave.setReal([inst.vr["dt"]], [5 * DT])
-    inst.slave.setString([inst.vr["vehicle_file"]], ["other.toml"])
-    warnings = [m for s, m in inst.messages if s == 1]
-    assert len(warnings) == 2 and "fixed parameter" in warnings[0] and "fixed parameter" in warnings[1]
+    # dt and vehicle_file are fixed: setting them after initialization is an error, and changes nothing
+    with pytest.raises(FMICallException) as info:
+        inst.slave.setString([inst.vr["vehicle_file"]], ["other.toml"])
+    assert info.value.status == FMI2_ERROR
+    with pytest.raises(FMICallException):
+        inst.slave.setReal([inst.vr["dt"]], [5 * DT])
+    errors = inst.errors()[1:]
+    assert len(errors) == 2 and all("cannot be set after initialization" in m for m in errors), errors
     assert inst.real("dt") == DT
     assert inst.slave.getString([inst.vr["vehicle_file"]])[0] == b"flapcosim_aero_vehicle/vehicle_a.toml"
     assert np.array_equal(inst.step(0.0, DT, prescribed_state(1)), ref[1])
@@ -552,6 +561,8 @@ inst.initialize(prescribed_state(0))
 inst.step(0.0, DT, prescribed_state(1))
 try:
     if case == "other dt":
+        inst.slave.deSerializeFMUstate(other.slave.serializeFMUstate(foreign))
+    elif case == "foreign handle":
         inst.slave.setFMUstate(foreign)
     else:
         own = inst.slave.getFMUstate()
@@ -562,7 +573,7 @@ try:
 except FMICallException as exc:
     out["status"] = exc.status
 out["errors"] = inst.errors()
-if case == "other dt":
+if case != "flipped byte":
     out["dt"] = inst.real("dt")
     _, _, ref = in_process_run(vehicle, 2)
     out["next_step_identical"] = bool(np.array_equal(inst.step(DT, DT, prescribed_state(2)), ref[2]))
@@ -572,6 +583,7 @@ os._exit(0)  # pythonfmu 0.7 may abort at unload (README)
 
 
 @pytest.mark.parametrize("case, message", [("other dt", f"model fingerprint differs: dt {2 * DT!r} vs {DT!r}"),
+                                           ("foreign handle", "not a live state of this instance"),
                                            ("flipped byte", "checksum mismatch")])
 def test_a_state_of_another_dt_or_with_a_flipped_byte_is_refused(aero_fmu, case, message):
     """Issue 12: a state taken with another dt used to change this instance's dt silently,
@@ -585,5 +597,5 @@ def test_a_state_of_another_dt_or_with_a_flipped_byte_is_refused(aero_fmu, case,
     out = json.loads(result.stdout.strip().splitlines()[-1])
     assert out["status"] >= FMI2_ERROR
     assert any(message in m for m in out["errors"]), out["errors"]
-    if case == "other dt":
+    if case != "flipped byte":
         assert out["dt"] == DT and out["next_step_identical"]

@@ -1,0 +1,73 @@
+"""Ctrl-C during a run through both FMUs ends exactly as in process: exit 130, status
+"interrupted", every row kept, the plots written, and no worker process left behind."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from flapcosim_runner.results import read_time_history
+
+REPO = Path(__file__).resolve().parents[1]
+BUILD = REPO / "build"
+
+
+def _free_rows(history: Path) -> int:
+    lines = history.read_text().splitlines()
+    if not lines:
+        return 0
+    column = lines[0].split(",").index("phase")
+    return sum(1 for line in lines[1:] if line.count(",") >= column and line.split(",")[column] == "free")
+
+
+def _children_of(pid: int) -> set[int]:
+    found = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            found |= {int(p) for p in (task / "children").read_text().split()}
+        except OSError:
+            pass
+    return found
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (BUILD / "flapcosim_aero.fmu").is_file(), reason="run `make fmus` first")
+def test_ctrl_c_during_an_fmu_run(tmp_path: Path) -> None:
+    out = tmp_path / "interrupted"
+    env = dict(os.environ, FLAPCOSIM_FMU_DIR=str(BUILD))
+    # A terminal's Ctrl-C goes to its whole foreground process group: start the run as
+    # the leader of a group of its own and signal that group.
+    process = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from flapcosim_runner.cli import main; sys.exit(main())", "run",
+         str(REPO / "models" / "default_flapper.toml"), "--out", str(out), "--duration", "10.0", "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True,
+        # a shell's background job starts with SIGINT ignored, and Python then installs no
+        # KeyboardInterrupt handler: give the run the default disposition, as in a terminal
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    history = out / "time_history.csv"
+    deadline = time.monotonic() + 600
+    while time.monotonic() < deadline and process.poll() is None:
+        # the default scenario flies prescribed steps first (aero only), then free ones
+        if history.is_file() and _free_rows(history) >= 3:
+            break
+        time.sleep(0.1)
+    workers = _children_of(process.pid)
+    assert len(workers) == 2, "one worker process per FMU instance"
+    os.killpg(process.pid, signal.SIGINT)
+    _, err = process.communicate(timeout=300)
+    assert process.returncode == 130, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted", summary["message"]
+    data = read_time_history(out)
+    assert summary["steps_done"] == len(data["step"]) - 1
+    assert list(data["phase"]).count("free") >= 3
+    assert sorted(p.name for p in out.glob("*.png")), "the plots are written after an interrupt too"
+    assert "Fatal" not in err and "Segmentation" not in err
+    for pid in workers:
+        assert not Path(f"/proc/{pid}").exists() or "Z" in Path(f"/proc/{pid}/stat").read_text().split()[2]
