@@ -26,6 +26,8 @@ STRUCTURE_MASS_OUTPUT = "diag.mass"
 STRUCTURE_INERTIA_OUTPUT = "diag.inertia_mean"
 INERTIA_COMPONENT_NAMES = ("inertia.xx", "inertia.yy", "inertia.zz", "inertia.xy", "inertia.xz", "inertia.yz")
 AERO_C_REF_OUTPUT = "reference.c_ref"
+# The vector fields of an AeroLoad (checkpoints store them as arrays).
+_LOAD_ARRAYS = ("force_earth", "moment_earth", "force_body", "moment_body")
 
 
 def _check_dt(name: str, own_dt: float, dt: float) -> None:
@@ -77,6 +79,28 @@ class InProcessAero(InProcessComponent):
     def _restore_model_state(self, state: Any) -> None:
         self.snapshot, self.last_load = state
 
+    def _export_model_state(self) -> dict[str, np.ndarray]:
+        # The snapshot through the shared state codec (checked against the model on
+        # the way back); the last load as plain arrays.
+        from flapcosim.state_codec import encode_snapshot
+
+        load = self.last_load
+        return {
+            "snapshot": np.frombuffer(encode_snapshot(self.snapshot, self.model), dtype=np.uint8).copy(),
+            **{f"load.{name}": np.array(getattr(load, name)) for name in _LOAD_ARRAYS},
+            "load.coefficient_names": np.array(list(load.coefficients), dtype=str),
+            "load.coefficient_values": np.array(list(load.coefficients.values()), dtype=float),
+        }
+
+    def _import_model_state(self, arrays: Mapping[str, np.ndarray]) -> None:
+        from flapcosim.aerodynamics.solver import AeroLoad
+        from flapcosim.state_codec import decode_snapshot
+
+        snapshot = decode_snapshot(np.asarray(arrays["snapshot"], dtype=np.uint8).tobytes(), self.model)
+        vectors = {name: np.array(arrays[f"load.{name}"], dtype=float) for name in _LOAD_ARRAYS}
+        coefficients = {str(k): float(v) for k, v in zip(arrays["load.coefficient_names"], arrays["load.coefficient_values"])}
+        self.snapshot, self.last_load = snapshot, AeroLoad(**vectors, coefficients=coefficients)
+
 
 class InProcessStructure(InProcessComponent):
     """A structure object with state()/step(wrench)/save()/restore() (MujocoRigidBody) in process."""
@@ -105,6 +129,16 @@ class InProcessStructure(InProcessComponent):
 
     def _restore_model_state(self, state: Any) -> None:
         self.body.restore(state)
+
+    def _export_model_state(self) -> dict[str, np.ndarray]:
+        from flapcosim.state_codec import encode_mujoco_state
+
+        return {"mujoco": np.frombuffer(encode_mujoco_state(self.body), dtype=np.uint8).copy()}
+
+    def _import_model_state(self, arrays: Mapping[str, np.ndarray]) -> None:
+        from flapcosim.state_codec import decode_mujoco_state
+
+        self.body.restore(decode_mujoco_state(np.asarray(arrays["mujoco"], dtype=np.uint8).tobytes(), self.body))
 
 
 class AeroFmu(FmuComponent):
