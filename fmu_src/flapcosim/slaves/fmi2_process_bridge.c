@@ -146,8 +146,9 @@ typedef struct Instance {
        worker sent after its last doStep (valid until anything else touches the slave). */
     uint32_t n_real;
     uint32_t *real_vr;
-    unsigned char *real_flags; /* bit 0: settable before exitInitializationMode, bit 1: after */
-    double *real_cache;
+    unsigned char *real_flags; /* bit 0: settable before exitInitializationMode, bit 1: after,
+                                  bit 2: an output, its value sent with every doStep reply */
+    double *real_cache;        /* by table index; valid for bit-2 entries only */
     int real_cache_valid;
     int mode;                  /* mirrors the worker's mode for the local set-call checks */
     char **strings;            /* what the last fmi2GetString returned */
@@ -826,7 +827,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
         size_t i = 0;
         for (; i < nvr; i++) {
             long k = real_index(in, vr[i]);
-            if (k < 0) break;
+            if (k < 0 || !(in->real_flags[k] & 4)) break; /* not cached: ask the worker */
             value[i] = in->real_cache[k];
         }
         if (i == nvr) LEAVE(fmi2OK);
@@ -952,9 +953,12 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     buf_f64(&body, communicationStepSize);
     buf_u32(&body, noSetFMUStatePriorToCurrentPoint ? 1 : 0);
     fmi2Status s = call(in, OP_DO_STEP, &body, &reply, WHAT);
-    if (s <= fmi2Warning && reply.len == (size_t)in->n_real * sizeof(double)) {
-        memcpy(in->real_cache, reply.data, reply.len);
-        in->real_cache_valid = 1;
+    if (s <= fmi2Warning) {
+        /* the reply holds the outputs' values in table order */
+        size_t j = 0, n_out = reply.len / sizeof(double);
+        for (uint32_t k = 0; k < in->n_real && j < n_out; k++)
+            if (in->real_flags[k] & 4) memcpy(&in->real_cache[k], reply.data + 8 * j++, sizeof(double));
+        in->real_cache_valid = j == n_out && reply.len % sizeof(double) == 0;
     }
     buf_free(&body); buf_free(&reply);
     LEAVE(s);

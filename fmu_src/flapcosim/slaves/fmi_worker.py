@@ -170,7 +170,9 @@ class Session:
         self.init_failed = False  # FMI's "error" state after a failed exitInitializationMode
         self.logging_on = False
         self.states: dict[int, tuple[str, float, Any]] = {}
-        self.real_vrs: list[int] = []
+        self.real_vrs: list[int] = []  # the Real outputs, sent with every doStep reply
+        self.settable_before_init: set[int] = set()
+        self.settable_after_init: set[int] = set()
         self.pending_logs: list[tuple[int, str, str]] = []
 
     # --- logging ---------------------------------------------------------------------
@@ -221,14 +223,34 @@ class Session:
 
     def check_settable(self, vrs: tuple, kind: str, call: str) -> None:
         self.require((INSTANTIATED, INITIALIZATION, STEP), call)
+        allowed = self.settable_after_init if self.mode == STEP else self.settable_before_init
+        if allowed.issuperset(vrs):
+            return  # the common case, checked in one set operation
         for vr in vrs:
             var = self.variable(vr, kind)
+            if vr not in self.settable_before_init:
+                raise FmiCallError(f"{call}: variable {var.name!r} (value reference {vr}) cannot be set")
+            raise FmiCallError(f"{call}: {var.name!r} is a fixed parameter; it cannot be set after initialization")
+
+    def _classify_variables(self) -> bytes:
+        """Which variables can be set when, which Reals the doStep reply carries; the C side's table."""
+        self.settable_before_init, self.settable_after_init = set(), set()
+        self.real_vrs, table = [], b""
+        for vr, var in self.slave.vars.items():
             causality = getattr(var.causality, "name", str(var.causality))
             variability = getattr(var.variability, "name", str(var.variability))
-            if var.setter is None or causality not in ("input", "parameter"):
-                raise FmiCallError(f"{call}: variable {var.name!r} (value reference {vr}) cannot be set")
-            if self.mode == STEP and causality == "parameter" and variability != "tunable":
-                raise FmiCallError(f"{call}: {var.name!r} is a {variability} parameter; it cannot be set after initialization")
+            if var.setter is not None and causality in ("input", "parameter"):
+                self.settable_before_init.add(vr)
+                if causality == "input" or variability == "tunable":
+                    self.settable_after_init.add(vr)
+            if type(var).__name__ != "Real":
+                continue
+            flags = (1 if vr in self.settable_before_init else 0) | (2 if vr in self.settable_after_init else 0)
+            if causality == "output":
+                flags |= 4  # sent with every doStep reply: fmi2GetReal of outputs needs no round trip
+                self.real_vrs.append(vr)
+            table += struct.pack("<IB", vr, flags)
+        return struct.pack("<I", len(table) // 5) + table
 
     # --- lifecycle -------------------------------------------------------------------
     def instantiate(self, f: _Frame) -> bytes:
@@ -253,21 +275,7 @@ class Session:
         self.kwargs = dict(instance_name=name, resources=resources, visible=visible)
         self.slave = self.slave_class(**self.kwargs)
         self.mode, self.time, self.start_time = INSTANTIATED, 0.0, 0.0
-        table = b""
-        self.real_vrs = []
-        for vr, var in self.slave.vars.items():
-            if type(var).__name__ != "Real":
-                continue
-            causality = getattr(var.causality, "name", str(var.causality))
-            variability = getattr(var.variability, "name", str(var.variability))
-            flags = 0
-            if var.setter is not None and causality in ("input", "parameter"):
-                flags |= 1
-                if causality == "input" or variability == "tunable":
-                    flags |= 2
-            self.real_vrs.append(vr)
-            table += struct.pack("<IB", vr, flags)
-        return struct.pack("<I", len(self.real_vrs)) + table
+        return self._classify_variables()
 
     def setup(self, f: _Frame) -> bytes:
         self.require((INSTANTIATED,), "fmi2SetupExperiment")
