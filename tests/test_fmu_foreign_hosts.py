@@ -195,13 +195,27 @@ def _outputs(md) -> list[int]:
     return [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
 
 
+@pytest.fixture(scope="module")
+def unpacked_once(tmp_path_factory):
+    """Each FMU unpacked once for the URI-form cases (the aero FMU is 286 MB unpacked)."""
+    root = tmp_path_factory.mktemp("unpacked")
+    cache: dict[str, Path] = {}
+
+    def get(name: str) -> Path:
+        if name not in cache:
+            cache[name] = unpack(BUILD / f"{name}.fmu", root)
+        return cache[name]
+
+    return get
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ALL_FMUS)
 @pytest.mark.parametrize("form", ["file:///", "file:/", "file://localhost/", "unencoded"])
-def test_every_fmu_in_a_c_host_with_every_uri_form(name, form, tmp_path):
+def test_every_fmu_in_a_c_host_with_every_uri_form(name, form, unpacked_once, tmp_path):
     fmu = BUILD / f"{name}.fmu"
     md = fmpy.read_model_description(str(fmu))
-    folder = unpack(fmu, tmp_path)
+    folder = unpacked_once(name)
     host = compile_c(GENERIC_HOST, tmp_path, "generic_host")
     library = folder / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
     h = float(md.defaultExperiment.stepSize)
