@@ -8,13 +8,13 @@ written beside the scenario as `<scenario stem>_vehicle.toml`.
 from __future__ import annotations
 
 import json
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from .periodic_trim import UNITS, PeriodicTrim
+from .toml_out import dumps
 
 
 @dataclass(frozen=True)
@@ -29,58 +29,9 @@ class TrimRun:
     output: str | None = None
 
 
-# ---------------------------------------------------------------------------------------
-# a small TOML writer for vehicle data (what tomllib reads back)
-# ---------------------------------------------------------------------------------------
-def _key(key: str) -> str:
-    return key if key.replace("_", "").replace("-", "").isalnum() else json.dumps(key)
-
-
-def _value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise ValueError(f"cannot write the non-finite number {value!r} to TOML")
-        return repr(value)
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, list):
-        return "[" + ", ".join(_value(v) for v in value) + "]"
-    if isinstance(value, dict):
-        return "{ " + ", ".join(f"{_key(k)} = {_value(v)}" for k, v in value.items()) + " }"
-    raise ValueError(f"cannot write {value!r} to TOML")
-
-
-def _is_table_array(value: Any) -> bool:
-    return isinstance(value, list) and bool(value) and all(isinstance(v, dict) for v in value)
-
-
-def _is_inline(value: dict[str, Any]) -> bool:
-    """Small tables of plain values (e.g. flap = { amplitude = 12.0, ... }) stay inline."""
-    return all(not isinstance(v, (dict, list)) for v in value.values())
-
-
-def toml_text(data: dict[str, Any], prefix: tuple[str, ...] = ()) -> str:
-    lines: list[str] = []
-    tables = []
-    for key, value in data.items():
-        if _is_table_array(value) or (isinstance(value, dict) and not (prefix and _is_inline(value))):
-            tables.append((key, value))
-        else:
-            lines.append(f"{_key(key)} = {_value(value)}")
-    for key, value in tables:
-        path = ".".join(_key(k) for k in (*prefix, key))
-        if isinstance(value, dict):
-            lines.append(f"\n[{path}]")
-            lines.append(toml_text(value, (*prefix, key)))
-        else:
-            for item in value:
-                lines.append(f"\n[[{path}]]")
-                lines.append(toml_text(item, (*prefix, key)))
-    return "\n".join(line for line in lines if line != "")
+def toml_text(data: dict[str, Any]) -> str:
+    """TOML text of parsed vehicle or scenario data (flapcosim_runner.toml_out, checked by reading it back)."""
+    return dumps(data).rstrip("\n")
 
 
 def _relocated_hooks(data: dict[str, Any], source_dir: Path, target_dir: Path) -> dict[str, Any]:
