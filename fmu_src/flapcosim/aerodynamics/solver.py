@@ -355,21 +355,6 @@ def _solve_circulation(
     return gamma
 
 
-def _wind_axes(velocity_air_body: np.ndarray) -> tuple[np.ndarray, float, float, float]:
-    """Columns x_w, y_w, z_w of the wind axes in body axes, airspeed, alpha, beta [rad]."""
-    speed = float(np.linalg.norm(velocity_air_body))
-    if speed < 1e-12:
-        return np.eye(3), 0.0, 0.0, 0.0
-    u, v, w = velocity_air_body
-    alpha = math.atan2(w, u)
-    beta = math.asin(max(-1.0, min(1.0, v / speed)))
-    ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
-    x_w = np.array([ca * cb, sb, sa * cb])
-    z_w = np.array([-sa, 0.0, ca])
-    y_w = np.cross(z_w, x_w)
-    return np.stack([x_w, y_w, z_w], axis=1), speed, alpha, beta
-
-
 def _external(model: AeroModel, t: float, frame: _Frame, body_from_wind: np.ndarray, speed: float, alpha: float, beta: float):
     hook = model.vehicle.external_loads
     if hook is None:
@@ -457,7 +442,7 @@ def _loads(
         force_body = force_body + force_body * MIRROR_Y
         moment_body = moment_body - moment_body * MIRROR_Y
 
-    body_from_wind, speed, alpha, beta = _wind_axes(-frame.freestream_body)
+    body_from_wind, speed, alpha, beta = conventions.wind_axes(-frame.freestream_body)
     ext_force, ext_moment = _external(model, t, frame, body_from_wind, speed, alpha, beta)
     force_body = force_body + ext_force
     moment_body = moment_body + ext_moment
