@@ -71,3 +71,32 @@ def test_ctrl_c_during_an_fmu_run(tmp_path: Path) -> None:
     assert "Fatal" not in err and "Segmentation" not in err
     for pid in workers:
         assert not Path(f"/proc/{pid}").exists() or "Z" in Path(f"/proc/{pid}/stat").read_text().split()[2]
+
+
+def test_an_interrupt_inside_a_numba_kernel_is_still_an_interrupt() -> None:
+    """Ctrl-C inside a numba call surfaces as SystemError caused by KeyboardInterrupt
+    (seen when it landed in the wake rebuild of a run with the aero FMU)."""
+    import numpy as np
+
+    from flapcosim.conventions import make_state
+    from flapcosim_runner.coupling import CouplingSettings
+    from flapcosim_runner.model_problem import AddedMassAero, PointMassStructure
+    from flapcosim_runner.simulation import run_coupled
+
+    class InterruptedKernel:
+        def on_start(self, t0, state, load) -> None:
+            pass
+
+        def on_step(self, record) -> None:
+            if record.n == 2:
+                try:
+                    raise KeyboardInterrupt
+                except KeyboardInterrupt as interrupt:
+                    raise SystemError("CPUDispatcher(<kernel>) returned a result with an exception set") from interrupt
+
+    structure = PointMassStructure(mass=2.0, x0=make_state(v=(1.0, 0.0, 0.0)), inertia=0.05)
+    aero = AddedMassAero(added_mass=1.0, force=3.0, damping=0.5, c_ref=0.1)
+    outcome = run_coupled(aero, structure, structure._x0, 0.01, 10, CouplingSettings(),
+                          observers=[InterruptedKernel()])
+    assert outcome.status == "interrupted" and outcome.steps_done == 2  # interrupted while writing step 2
+    assert np.all(np.isfinite(outcome.final_state))

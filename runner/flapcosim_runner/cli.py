@@ -44,7 +44,7 @@ from .progress import ProgressBar
 from .results import ResultsWriter, StepStatistics, choose_run_folder, write_summary
 from .run_inputs import find_scenario, quiet_third_party, validate_inputs
 from .scenario import Scenario, ScenarioError, load_scenario
-from .simulation import run_coupled
+from .simulation import caused_by_interrupt, run_coupled
 from .trim_command import add_trim_parser, trim_command
 
 DEFAULT_SCENARIO = "default_flapper.toml"
@@ -226,8 +226,11 @@ def execute(scenario: Scenario, quiet: bool = False, plots: bool = True, stream=
     except KeyboardInterrupt:
         status, message = "interrupted", "interrupted by the user before the first step"
     except Exception as exc:  # reported in the summary and on stderr, never as a bare traceback
-        status, message = "error", f"{type(exc).__name__}: {exc}"
-        LOGGER.debug("setup error\n%s", traceback.format_exc())
+        if caused_by_interrupt(exc):
+            status, message = "interrupted", "interrupted by the user before the first step"
+        else:
+            status, message = "error", f"{type(exc).__name__}: {exc}"
+            LOGGER.debug("setup error\n%s", traceback.format_exc())
     finally:
         writer.close()
         progress.finish()

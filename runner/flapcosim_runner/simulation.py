@@ -66,6 +66,18 @@ class RunOutcome:
         return self.iterations_total / coupled if coupled else float("nan")
 
 
+def caused_by_interrupt(exc: BaseException) -> bool:
+    """A Ctrl-C that arrived inside a numba kernel surfaces as a SystemError whose cause is
+    the KeyboardInterrupt: it is still the user's interrupt, not an error of the run."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 def run_coupled(
     aero: Component,
     structure: Component,
@@ -162,7 +174,10 @@ def run_coupled(
     except OrientationError as exc:
         status, message, error = "error", f"orientation guard stopped the run: {exc}", exc
     except Exception as exc:  # the run reports, the caller decides whether to re-raise
-        status, message, error = "error", f"{type(exc).__name__}: {exc}", exc
+        if caused_by_interrupt(exc):
+            status, message = "interrupted", f"interrupted by the user after {steps_done} steps"
+        else:
+            status, message, error = "error", f"{type(exc).__name__}: {exc}", exc
     finally:
         if terminate:
             for component in (aero, structure):
