@@ -8,6 +8,7 @@
 """
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import os
 import re
@@ -40,6 +41,7 @@ def compile_c(source_text: str, folder: Path, name: str) -> Path:
     return exe
 
 
+@functools.lru_cache(maxsize=None)
 def _can_hide() -> bool:
     if shutil.which("unshare") is None or os.geteuid() != 0:
         return False

@@ -6,13 +6,13 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
 from flapcosim_runner.results import read_time_history
+from test_runner_cli import FLAPCOSIM
 
 REPO = Path(__file__).resolve().parents[1]
 BUILD = REPO / "build"
@@ -44,8 +44,8 @@ def test_ctrl_c_during_an_fmu_run(tmp_path: Path) -> None:
     # A terminal's Ctrl-C goes to its whole foreground process group: start the run as
     # the leader of a group of its own and signal that group.
     process = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from flapcosim_runner.cli import main; sys.exit(main())", "run",
-         str(REPO / "models" / "default_flapper.toml"), "--out", str(out), "--duration", "10.0", "--quiet"],
+        [*FLAPCOSIM, "run", str(REPO / "models" / "default_flapper.toml"), "--out", str(out), "--duration", "10.0",
+         "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True,
         # a shell's background job starts with SIGINT ignored, and Python then installs no
         # KeyboardInterrupt handler: give the run the default disposition, as in a terminal

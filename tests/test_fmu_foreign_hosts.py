@@ -33,12 +33,13 @@ ALL_FMUS = PYTHON_FMUS + ("flapcosim_c_rigid_body",)
 pytestmark = pytest.mark.skipif(not all((BUILD / f"{n}.fmu").is_file() for n in ALL_FMUS),
                                 reason="run `make fmus` first (make test does)")
 
-# Runs the aero FMU through a save / two trials / restore cycle per step, prints the
-# loads with 17 digits, checks a wrong step size, and unloads the library at the end.
-AERO_HOST = r"""
+# What both C hosts below start with: headers, a logger that prints every message, and
+# a dlsym that fails loudly.
+HOST_PREAMBLE = r"""
 #include <dlfcn.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include "fmi2Functions.h"
 
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
@@ -47,6 +48,11 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
     fprintf(stderr, "LOG %d %s\n", (int)status, message);
 }
 #define LOAD(f) f##TYPE *f = (f##TYPE *)dlsym(lib, #f); if (!f) { printf("missing %s\n", #f); return 2; }
+"""
+
+# Runs the aero FMU through a save / two trials / restore cycle per step, prints the
+# loads with 17 digits, checks a wrong step size, and unloads the library at the end.
+AERO_HOST = HOST_PREAMBLE + r"""
 
 int main(int argc, char **argv) {
     /* argv: library, resource URI, guid, dt, then 12*(steps+1) state values */
@@ -100,19 +106,7 @@ int main(int argc, char **argv) {
 
 # Any FMU with its DefaultExperiment: instantiate (URI given), step at its stepSize,
 # roll one step back and compare, terminate, free, unload.
-GENERIC_HOST = r"""
-#include <dlfcn.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include "fmi2Functions.h"
-
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
-                   fmi2String category, fmi2String message, ...) {
-    (void)env; (void)name; (void)category;
-    fprintf(stderr, "LOG %d %s\n", (int)status, message);
-}
-#define LOAD(f) f##TYPE *f = (f##TYPE *)dlsym(lib, #f); if (!f) { printf("missing %s\n", #f); return 2; }
+GENERIC_HOST = HOST_PREAMBLE + r"""
 
 int main(int argc, char **argv) {
     /* argv: library, resource URI, guid, step size, steps, output value references... */

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +25,7 @@ from flapcosim_runner.simulation import run_coupled
 from flapcosim_runner.wake_output import WakeRecorder
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
-FLAPCOSIM = [sys.executable, "-c", "import sys; from flapcosim_runner.cli import main; sys.exit(main())"]
+from test_runner_cli import FLAPCOSIM  # noqa: E402 - the one way the tests start the CLI
 
 SCENARIO = f"""
 [scenario]

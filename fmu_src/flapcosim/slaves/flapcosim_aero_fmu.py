@@ -156,6 +156,9 @@ def _read_defaults(resources: str | None) -> dict:
 
 class FlapcosimAero(Fmi2Slave):
     author = "flapcosim"
+    # Computed when read, not in every trial doStep: the FMU's worker leaves them out of
+    # the outputs it sends back with each doStep (flapcosim.slaves.fmi_worker).
+    fmi_outputs_on_request = (VR_CIRCULATION,)
     description = (
         "Unsteady vortex-lattice aerodynamics of a flapping-wing vehicle. Inputs: interval-end "
         "trial state (Earth axes); outputs: aerodynamic + external load about the CG at t_{n+1} "

@@ -1028,32 +1028,52 @@ static void unlink_state(Instance *in, StateHandle *target) {
         if (*link == target) { *link = target->next; return; }
 }
 
+/* The state that fmi2GetFMUstate / fmi2DeSerializeFMUstate fill: the live one *FMUstate
+   names (FMI: overwrite it), else a fresh one not yet in the table (*fresh = 1).
+   NULL, with a message, for a handle that is neither. */
+static StateHandle *state_to_fill(Instance *in, const fmi2FMUstate *FMUstate, const char *what, int *fresh) {
+    *fresh = 0;
+    if (*FMUstate != NULL) {
+        StateHandle *h = find_state(in, *FMUstate);
+        if (!h)
+            log_msg(in, fmi2Error, "logStatusError", "%s: *FMUstate is neither NULL nor a live state of this instance",
+                    what);
+        return h;
+    }
+    StateHandle *h = calloc(1, sizeof *h);
+    if (!h) return NULL;
+    h->id = new_handle();
+    *fresh = 1;
+    return h;
+}
+
+/* After the worker filled state h with status s: a fresh handle joins the table and
+   goes to the host, or is dropped if the worker refused; cached bytes of h are stale. */
+static fmi2Status state_filled(Instance *in, StateHandle *h, int fresh, fmi2Status s, fmi2FMUstate *FMUstate) {
+    if (in->serial_id == h->id) in->serial_id = 0;
+    if (s > fmi2Warning) {
+        if (fresh) free(h);
+        return s;
+    }
+    if (fresh) {
+        h->next = in->states;
+        in->states = h;
+        *FMUstate = AS_HANDLE(h->id);
+    }
+    return s;
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     ENTER(c, "fmi2GetFMUstate");
     REQUIRE_PTR(FMUstate, "FMUstate");
-    StateHandle *h = NULL;
     int fresh = 0;
-    if (*FMUstate != NULL) {
-        h = find_state(in, *FMUstate); /* reuse: overwrite that state */
-        if (!h) {
-            log_msg(in, fmi2Error, "logStatusError",
-                    "fmi2GetFMUstate: *FMUstate is neither NULL nor a live state of this instance");
-            LEAVE(fmi2Error);
-        }
-    } else {
-        h = calloc(1, sizeof *h);
-        if (!h) LEAVE(fmi2Error);
-        h->id = new_handle();
-        fresh = 1;
-    }
+    StateHandle *h = state_to_fill(in, FMUstate, WHAT, &fresh);
+    if (!h) LEAVE(fmi2Error);
     Buf body = { 0 };
     buf_u64(&body, h->id);
     fmi2Status s = call(in, OP_GET_STATE, &body, NULL, WHAT);
     buf_free(&body);
-    if (in->serial_id == h->id) in->serial_id = 0;
-    if (s > fmi2Warning) { if (fresh) free(h); LEAVE(s); }
-    if (fresh) { h->next = in->states; in->states = h; *FMUstate = AS_HANDLE(h->id); }
-    LEAVE(s);
+    LEAVE(state_filled(in, h, fresh, s, FMUstate));
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
@@ -1149,28 +1169,14 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
         log_msg(in, fmi2Error, "logStatusError", "%s: %zu bytes is not a state of this FMU", WHAT, size);
         LEAVE(fmi2Error);
     }
-    StateHandle *h = NULL;
     int fresh = 0;
-    if (*FMUstate != NULL) {
-        h = find_state(in, *FMUstate);
-        if (!h) {
-            log_msg(in, fmi2Error, "logStatusError", "%s: *FMUstate is neither NULL nor a live state of this instance", WHAT);
-            LEAVE(fmi2Error);
-        }
-    } else {
-        h = calloc(1, sizeof *h);
-        if (!h) LEAVE(fmi2Error);
-        h->id = new_handle();
-        fresh = 1;
-    }
+    StateHandle *h = state_to_fill(in, FMUstate, WHAT, &fresh);
+    if (!h) LEAVE(fmi2Error);
     Buf body = { 0 };
     buf_u64(&body, h->id);
     buf_u64(&body, (uint64_t)size);
     buf_put(&body, serializedState, size);
     fmi2Status s = call(in, OP_DESERIALIZE, &body, NULL, WHAT);
     buf_free(&body);
-    if (in->serial_id == h->id) in->serial_id = 0;
-    if (s > fmi2Warning) { if (fresh) free(h); LEAVE(s); }
-    if (fresh) { h->next = in->states; in->states = h; *FMUstate = AS_HANDLE(h->id); }
-    LEAVE(s);
+    LEAVE(state_filled(in, h, fresh, s, FMUstate));
 }

@@ -170,7 +170,7 @@ class Session:
         self.init_failed = False  # FMI's "error" state after a failed exitInitializationMode
         self.logging_on = False
         self.states: dict[int, tuple[str, float, Any]] = {}
-        self.real_vrs: list[int] = []  # the Real outputs, sent with every doStep reply
+        self.real_vrs: list[int] = []  # Real outputs sent with every doStep reply (not those on request)
         self.settable_before_init: set[int] = set()
         self.settable_after_init: set[int] = set()
         self.pending_logs: list[tuple[int, str, str]] = []
@@ -236,6 +236,7 @@ class Session:
         """Which variables can be set when, which Reals the doStep reply carries; the C side's table."""
         self.settable_before_init, self.settable_after_init = set(), set()
         self.real_vrs, table = [], b""
+        on_request = set(getattr(self.slave, "fmi_outputs_on_request", ()))
         for vr, var in self.slave.vars.items():
             causality = getattr(var.causality, "name", str(var.causality))
             variability = getattr(var.variability, "name", str(var.variability))
@@ -246,7 +247,7 @@ class Session:
             if type(var).__name__ != "Real":
                 continue
             flags = (1 if vr in self.settable_before_init else 0) | (2 if vr in self.settable_after_init else 0)
-            if causality == "output":
+            if causality == "output" and vr not in on_request:
                 flags |= 4  # sent with every doStep reply: fmi2GetReal of outputs needs no round trip
                 self.real_vrs.append(vr)
             table += struct.pack("<IB", vr, flags)
