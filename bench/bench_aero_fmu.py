@@ -5,21 +5,24 @@
 For 4x8 and 8x16 panels (flat rectangular flapping wing, mirrored halves) with a
 wake of `--rows` rows, prints per doStep:
 - the in-process `solver.step` from a snapshot whose induced transport is cached;
-- the FMU cycle a strong-coupling master runs per trial: setFMUstate + setReal(12) +
-  doStep + getReal(6), and the per-step getFMUstate + freeFMUstate;
-- the FMI layer inside that cycle (cycle time minus the core step timed inside the
-  same call), as a share of the in-process step (target < 2% at 8x16), plus the
-  wrapper calls alone;
+- the trial cycle a strong-coupling master runs per trial: setFMUstate + setReal(12)
+  + doStep + getReal(6) (the per-step getFMUstate + freeFMUstate apart), from fmpy;
+- the FMI layer of that cycle, exactly: the cycle minus the core step the FMU's
+  worker timed inside the same doStep (FLAPCOSIM_FMU_PROFILE), as a share of the
+  in-process step (the issue's target: within 2% at 8x16). Measured from fmpy and
+  from a plain C host (bench/c_hosts/fmi2_trial_cycle.c; needs gcc), the C host
+  with the library's polling on and off (FLAPCOSIM_FMU_SPIN_US=0);
 - a trial step from a snapshot whose transport is cached vs one that must compute it.
-All samples are interleaved and reduced by their median (best-of also shown), so
-background load hits both sides alike; ratios are against the in-process baseline
-of the same run.
+The direct ratio of two medians (FMU cycle / in-process step) is printed too, but the
+core step itself varies by a few % from run to run on a shared machine, which is
+why the layer is measured inside the cycle. Samples are reduced by their median.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -52,6 +55,7 @@ cg = [0.0125, 0.0, 0.0]
 inertia = [[1e-5, 0, 0], [0, 2e-5, 0], [0, 0, 2.5e-5]]
 """
 STATE_VRS = list(range(12))
+OP_DO_STEP = 20  # the worker's request profile: opcode of fmi2DoStep
 LOAD_VRS = list(range(12, 18))
 
 
@@ -79,6 +83,43 @@ def median_us(samples: list[float]) -> float:
     return 1e6 * statistics.median(samples)
 
 
+def read_profile(path: Path) -> list[tuple[int, int, int, int]]:
+    """The worker's request profile: (opcode, start ns, end ns, core ns) per request."""
+    return [tuple(int(v) for v in line.split()) for line in path.read_text().splitlines() if line.strip()]
+
+
+def core_ns_of_steps(profile: list[tuple[int, int, int, int]]) -> list[int]:
+    return [rec[3] for rec in profile if rec[0] == OP_DO_STEP]
+
+
+def layers_us(cycles_ns: list[tuple[int, int]], core_ns: list[int]) -> list[float]:
+    """Per cycle: its wall time minus the core step inside it (us)."""
+    return [1e-3 * (end - start - core) for (start, end), core in zip(cycles_ns, core_ns, strict=True)]
+
+
+def c_host_layers(folder: Path, unpacked: Path, md, rows: int, cycles: int, spin: str | None) -> dict[str, float] | None:
+    """The trial cycle from a plain C host (bench/c_hosts/fmi2_trial_cycle.c): median layer and cycle (us)."""
+    compiler = os.environ.get("CC", "gcc")
+    if shutil.which(compiler) is None:
+        return None
+    exe = folder / "fmi2_trial_cycle"
+    if not exe.exists():
+        subprocess.run([compiler, "-O2", "-o", str(exe), str(Path(__file__).parent / "c_hosts" / "fmi2_trial_cycle.c"),
+                        "-ldl"], check=True)
+    profile = folder / f"profile_c_{spin or 'default'}.txt"
+    profile.unlink(missing_ok=True)
+    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/tmp"), "FLAPCOSIM_FMU_PROFILE": str(profile)}
+    if spin is not None:
+        env["FLAPCOSIM_FMU_SPIN_US"] = spin
+    out = subprocess.run([str(exe), str(unpacked), md.coSimulation.modelIdentifier, md.guid, repr(DT), str(rows),
+                          str(cycles)], env=env, capture_output=True, text=True, check=True).stdout
+    cycles_ns = [tuple(int(v) for v in line.split()) for line in out.splitlines()]
+    core = core_ns_of_steps(read_profile(profile))[-len(cycles_ns):]
+    layer = layers_us(cycles_ns, core)
+    return {"layer": statistics.median(layer), "layer_p10": sorted(layer)[len(layer) // 10],
+            "cycle": 1e-3 * statistics.median([e - s for s, e in cycles_ns]), "core": 1e-3 * statistics.median(core)}
+
+
 def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[str, float]:
     from fmpy import extract, instantiate_fmu, read_model_description
 
@@ -92,9 +133,13 @@ def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[
     for n in range(rows):
         snap, _ = step(model, snap, state(n + 1))
     assert snap.wake_rows == rows
-    # the FMU: same run
+    # the FMU: same run; its worker writes a request profile (the core step's time per doStep)
+    profile = folder / f"profile_{nc}x{2 * ns}.txt"
+    os.environ["FLAPCOSIM_FMU_PROFILE"] = str(profile)
     md = read_model_description(str(fmu_path))
-    fmu = instantiate_fmu(extract(str(fmu_path), unzipdir=str(folder / f"unpacked_{nc}x{2 * ns}")), md)
+    unpacked = Path(extract(str(fmu_path), unzipdir=str(folder / f"unpacked_{nc}x{2 * ns}")))
+    fmu = instantiate_fmu(str(unpacked), md)
+    del os.environ["FLAPCOSIM_FMU_PROFILE"]
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     fmu.setReal(STATE_VRS, list(state(0)))
@@ -112,24 +157,25 @@ def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[
     ref = step(model, snap, x_trial)[1].vector()
     assert np.array_equal(np.array(fmu.getReal(LOAD_VRS)), ref)
 
-    # The FMU runs in a worker process: its FMI layer is the cycle minus the core step.
-    # Samples are interleaved with the in-process step, so load hits both alike.
-    clock = time.perf_counter
-    s_inproc, s_fmu, s_wrap, s_getfree, s_rtt, s_cold, s_transport = [], [], [], [], [], [], []
+    clock = time.perf_counter_ns
+    s_inproc, s_wrap, s_getfree, s_rtt, s_cold, s_transport = [], [], [], [], [], []
+    interleaved, blocked, b_inproc = [], [], []
     ring_count_vr = [md_vr(md, "wake.ring_count")]
-    for _ in range(repeats):
-        t0 = clock()
-        step(model, snap, x_trial)
-        s_inproc.append(clock() - t0)
 
+    def trial_cycle() -> tuple[int, int]:
         t0 = clock()
         fmu.setFMUstate(saved)
         fmu.setReal(STATE_VRS, inputs)
         fmu.doStep(t_n, DT)
         fmu.getReal(LOAD_VRS)
-        extra = fmu.getFMUstate()  # once per step in a master, counted per trial here
-        fmu.freeFMUstate(extra)
-        s_fmu.append(clock() - t0)
+        return t0, clock()
+
+    for _ in range(repeats):
+        t0 = clock()
+        step(model, snap, x_trial)
+        s_inproc.append(clock() - t0)
+
+        interleaved.append(trial_cycle())
 
         t0 = clock()  # the wrapper calls alone (no doStep)
         fmu.setFMUstate(saved)
@@ -137,7 +183,7 @@ def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[
         fmu.getReal(LOAD_VRS)
         s_wrap.append(clock() - t0)
 
-        t0 = clock()
+        t0 = clock()  # once per step in a master
         extra = fmu.getFMUstate()
         fmu.freeFMUstate(extra)
         s_getfree.append(clock() - t0)
@@ -155,20 +201,11 @@ def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[
         t0 = clock()
         induced_transport(model, cold)
         s_transport.append(clock() - t0)
-    s_layer = [f - i for f, i in zip(s_fmu, s_inproc)]
-    # Blocked: all FMU cycles in a row, then all in-process steps in a row. Interleaving
-    # makes the two processes evict each other's caches and wake each other's threads;
-    # a master runs only the FMU, so the blocked figure is the one a run sees.
-    b_fmu, b_inproc = [], []
+    # Blocked: all FMU cycles in a row, then all in-process steps in a row, which is
+    # what a master's run looks like (interleaving makes the two processes evict each
+    # other's caches).
     for _ in range(repeats):
-        t0 = clock()
-        fmu.setFMUstate(saved)
-        fmu.setReal(STATE_VRS, inputs)
-        fmu.doStep(t_n, DT)
-        fmu.getReal(LOAD_VRS)
-        extra = fmu.getFMUstate()
-        fmu.freeFMUstate(extra)
-        b_fmu.append(clock() - t0)
+        blocked.append(trial_cycle())
     for _ in range(repeats):
         t0 = clock()
         step(model, snap, x_trial)
@@ -176,22 +213,31 @@ def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[
     fmu.freeFMUstate(saved)
     fmu.terminate()
     fmu.freeInstance()
+    core = core_ns_of_steps(read_profile(profile))[-2 * repeats:]
+    layer_i = layers_us(interleaved, core[:repeats])
+    layer_b = layers_us(blocked, core[repeats:])
+    us = lambda samples: 1e-3 * statistics.median(samples)  # noqa: E731
     return {
-        "inproc": median_us(s_inproc),
-        "inproc_min": 1e6 * min(s_inproc),
-        "fmu": median_us(s_fmu),
-        "layer": median_us(s_layer),
-        "rtt": median_us(s_rtt),
-        "blocked_fmu": median_us(b_fmu),
-        "blocked_inproc": median_us(b_inproc),
-        "wrap": median_us(s_wrap),
-        "getfree": median_us(s_getfree),
-        "cold": median_us(s_cold),
-        "cold_min": 1e6 * min(s_cold),
-        "transport": median_us(s_transport),
-        "transport_min": 1e6 * min(s_transport),
+        "inproc": us(s_inproc),
+        "inproc_min": 1e-3 * min(s_inproc),
+        "fmu": us([e - s for s, e in interleaved]),
+        "layer": statistics.median(layer_i),
+        "rtt": us(s_rtt),
+        "blocked_fmu": us([e - s for s, e in blocked]),
+        "blocked_inproc": us(b_inproc),
+        "blocked_layer": statistics.median(layer_b),
+        "blocked_layer_p10": sorted(layer_b)[len(layer_b) // 10],
+        "worker_core": 1e-3 * statistics.median(core[repeats:]),
+        "wrap": us(s_wrap),
+        "getfree": us(s_getfree),
+        "cold": us(s_cold),
+        "cold_min": 1e-3 * min(s_cold),
+        "transport": us(s_transport),
+        "transport_min": 1e-3 * min(s_transport),
         "panels": model.panel_count,
         "wake_rings": snap.wake_ring_count,
+        "c_host": c_host_layers(folder, unpacked, md, rows, 3 * repeats, None),
+        "c_host_no_polling": c_host_layers(folder, unpacked, md, rows, 3 * repeats, "0"),
     }
 
 
@@ -252,23 +298,35 @@ def main() -> int:
             base = r["inproc"]
             print(f"\n{nc}x{2 * ns} panels ({r['panels']} rings), wake {r['wake_rings']} rings "
                   "(median us; ratio to the in-process step)")
-            rows_out = (
+            rows_out = [
                 ("in-process step, transport cached", base, f"1.000  (best {r['inproc_min']:.0f} us)"),
-                ("FMU trial cycle: set-state, set(12), doStep, get(6), get+free state", r["fmu"],
-                 f"{r['fmu'] / base:.3f}"),
-                ("  FMI layer in that cycle (cycle - in-process step, per sample pair)", r["layer"],
-                 f"{r['layer'] / base:.2%} of a step"),
-                ("  one round trip to the worker process (getInteger)", r["rtt"], f"{r['rtt'] / base:.3%}"),
+                ("trial cycle from fmpy: set-state, set(12), doStep, get(6)", r["fmu"], f"{r['fmu'] / base:.3f}"),
+                ("  its FMI layer (cycle - the worker's core step in it)", r["layer"], f"{r['layer'] / base:.2%} of a step"),
                 ("blocked: in-process step, all repeats in a row", r["blocked_inproc"], "1.000 (blocked baseline)"),
-                ("blocked: FMU trial cycle, all repeats in a row", r["blocked_fmu"],
+                ("blocked: trial cycle from fmpy, all repeats in a row", r["blocked_fmu"],
                  f"{r['blocked_fmu'] / r['blocked_inproc']:.3f} of the blocked in-process step"),
-                ("  set-state + set(12) + get(6) alone", r["wrap"], f"{r['wrap'] / base:.3%}"),
-                ("  get-state + free alone", r["getfree"], f"{r['getfree'] / base:.3%}"),
+                ("  the worker's core step in it", r["worker_core"], f"{r['worker_core'] / r['blocked_inproc']:.3f}"),
+                ("  its FMI layer (TARGET: within 2% of the in-process step)", r["blocked_layer"],
+                 f"{r['blocked_layer'] / base:.2%} of a step (10th percentile {r['blocked_layer_p10']:.0f} us)"),
+            ]
+            for key, label in (("c_host", "trial cycle from a plain C host"),
+                               ("c_host_no_polling", "the same, FLAPCOSIM_FMU_SPIN_US=0 (no polling)")):
+                c = r[key]
+                if c is None:
+                    rows_out.append((f"{label}: no C compiler", float("nan"), ""))
+                    continue
+                rows_out.append((label, c["cycle"], f"core step in it {c['core']:.0f} us"))
+                rows_out.append(("  its FMI layer", c["layer"],
+                                 f"{c['layer'] / base:.2%} of a step (10th percentile {c['layer_p10']:.0f} us)"))
+            rows_out += [
+                ("one round trip to the worker process (getInteger)", r["rtt"], f"{r['rtt'] / base:.3%}"),
+                ("set-state + set(12) + get(6) alone (pipelined: no round trip)", r["wrap"], f"{r['wrap'] / base:.3%}"),
+                ("get-state + free, once per step (pipelined)", r["getfree"], f"{r['getfree'] / base:.3%}"),
                 ("trial step, transport NOT cached", r["cold"],
                  f"{r['cold'] / base:.3f}  (best {r['cold_min']:.0f} us)"),
                 ("induced transport alone", r["transport"],
                  f"{r['transport'] / base:.3f}  (best {r['transport_min']:.0f} us)"),
-            )
+            ]
             for label, value, ratio in rows_out:
                 print(f"  {label:<70s} {value:10.1f}  {ratio}")
         first_step_times(Path(tmp))

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -39,7 +40,14 @@ def test_build_layout_and_model_description(aero_fmu):
                 runtime + "lib/python3.11/site-packages/flapcosim/aerodynamics/solver.py",
                 runtime + "lib/python3.11/site-packages/numba/__init__.py",
                 runtime + "lib/python3.11/site-packages/numpy/__init__.py"} <= names
-        assert any(n.startswith(runtime + "numba_cache/") and n.endswith(".nbi") for n in names)
+        # every kernel the solver can dispatch to, not only those a three-step self-test reaches:
+        # else a long flight compiles the treecode (seconds) inside a doStep on the user's machine
+        cached = {n.rsplit("/", 1)[1].split("-")[0] for n in names
+                  if n.startswith(runtime + "numba_cache/") and n.endswith(".nbi")}
+        assert {f"kernels.{k}" for k in ("induced_velocity", "induced_velocity_serial", "ring_normal_influence",
+                                         "ring_normal_influence_serial")} | {
+            f"tree_kernels.{k}" for k in ("build_topology", "build_moments", "tree_velocity",
+                                          "tree_velocity_serial")} <= cached, cached
         assert "resources/flapcosim_status.txt" not in names
         modes = {info.filename: (info.external_attr >> 16) & 0o777 for info in zf.infolist()}
         assert modes[runtime + "bin/python3"] == 0o755
@@ -129,6 +137,50 @@ def test_loads_bit_identical_to_in_process_core(aero_fmu):
         ref_q.c_ref, ref_q.s_ref, ref_q.b_ref)
     assert inst.errors() == []
     inst.close()
+
+
+_PROFILED_RUN = """
+import sys
+import numpy as np
+sys.path.insert(0, {tests!r})
+from test_aero_fmu_support import DT, FmuInstance, prescribed_state
+inst = FmuInstance({fmu!r})
+inst.initialize(prescribed_state(0))
+loads = [inst.loads()]
+saved = inst.slave.getFMUstate()
+for n in range({steps}):
+    loads.append(inst.step(n * DT, DT, prescribed_state(n + 1)))
+inst.slave.setFMUstate(saved)  # a rollback and a repeated step, pipelined calls included
+again = inst.step(0.0, DT, prescribed_state(1))
+assert np.array_equal(again, loads[1]), (again, loads[1])
+inst.slave.freeFMUstate(saved)
+assert inst.errors() == [], inst.errors()
+inst.close()
+np.save({out!r}, np.array(loads))
+"""
+
+
+def test_no_polling_and_the_request_profile_change_nothing_but_time(aero_fmu, tmp_path):
+    """FLAPCOSIM_FMU_SPIN_US=0 (always block) gives the same loads, bit for bit, and
+    FLAPCOSIM_FMU_PROFILE=DIR writes one line per request with the core step's time."""
+    fmu, vehicle = aero_fmu
+    steps = 6
+    _, _, ref = in_process_run(vehicle, steps)
+    profiles = tmp_path / "profiles"
+    profiles.mkdir()
+    out = tmp_path / "loads.npy"
+    code = _PROFILED_RUN.format(tests=str(Path(__file__).parent), fmu=str(fmu), steps=steps, out=str(out))
+    env = dict(os.environ, FLAPCOSIM_FMU_SPIN_US="0", FLAPCOSIM_FMU_PROFILE=str(profiles))
+    result = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert np.array_equal(np.load(out), ref)
+    (profile,) = list(profiles.glob("flapcosim-fmu-*.profile"))
+    records = [tuple(int(v) for v in line.split()) for line in profile.read_text().splitlines()]
+    steps_seen = [r for r in records if r[0] == 20]
+    assert len(steps_seen) == steps + 1
+    assert all(0 < r[3] <= r[2] - r[1] for r in steps_seen)  # the core step lies inside the doStep
+    pipelined = {r[0] & 0xFFFF for r in records if r[0] & 0x80000000}
+    assert {10, 30, 31, 32} <= pipelined  # setReal and get/set/free state get no reply of their own
 
 
 def _trial_state(n: int, k: int) -> np.ndarray:

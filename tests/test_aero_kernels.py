@@ -61,3 +61,15 @@ def test_a_second_process_loads_the_compiled_kernels_from_disk() -> None:
     )
     runs = [subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True) for _ in range(2)]
     assert int(runs[1].stdout.strip().splitlines()[-1]) >= 1
+
+
+def test_kernel_warmup_reaches_every_variant_and_restores_the_threshold():
+    """The aero FMU's build compiles its shipped kernel cache with this (kernel_warmup)."""
+    from flapcosim.aerodynamics import kernels
+    from flapcosim.aerodynamics.kernel_warmup import compile_all_kernels
+
+    threshold = kernels.SERIAL_MAX_PAIRS
+    compiled = set(compile_all_kernels())
+    assert kernels.SERIAL_MAX_PAIRS == threshold
+    assert {"induced_velocity", "induced_velocity_serial", "ring_normal_influence", "ring_normal_influence_serial",
+            "build_topology", "build_moments", "tree_velocity", "tree_velocity_serial"} <= compiled

@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
+import subprocess
 import sys
 import tempfile
 import tomllib
 from pathlib import Path
 
 from flapcosim.slaves import flapcosim_aero_fmu as slave_module
+from flapcosim.slaves.python_runtime import RUNTIME_DIR
 
 FMU_NAME = "flapcosim_aero.fmu"
 VEHICLE_DIR = "flapcosim_aero_vehicle"  # resources/<this>/: unlikely to shadow an import
@@ -98,13 +101,35 @@ def build_aero_fmu(outdir: str | Path = "build", vehicle: str | Path | None = No
             sys.modules.pop(script.stem, None)
     from flapcosim.slaves.self_contained import make_self_contained, smoke_test
 
+    def self_test(unpacked: Path) -> None:
+        compile_kernels_in_runtime(unpacked / "resources" / RUNTIME_DIR)
+        smoke_test(unpacked, {"state.v[1]": 8.0})
+
     try:
-        make_self_contained(Path(fmu), AERO_DISTRIBUTIONS,
-                            self_test=lambda unpacked: smoke_test(unpacked, {"state.v[1]": 8.0}))
+        make_self_contained(Path(fmu), AERO_DISTRIBUTIONS, self_test=self_test)
     except BaseException:
         Path(fmu).unlink(missing_ok=True)  # no FMU rather than one that needs our Python
         raise
     return Path(fmu)
+
+
+def compile_kernels_in_runtime(runtime: Path) -> None:
+    """Compile every solver kernel with the FMU's own Python into the kernel cache it ships.
+
+    The build's self-test alone reaches only the kernels of a three-step run; the rest
+    (the treecode, the parallel variants) would compile on the user's machine the first
+    time a long flight needs them, seconds inside one doStep.
+    """
+    code = ("import sys; from pathlib import Path; "
+            "from flapcosim.slaves.fmi_worker import configure_numba_cache; "
+            "configure_numba_cache(Path(sys.prefix)); "
+            "from flapcosim.aerodynamics.kernel_warmup import compile_all_kernels; compile_all_kernels()")
+    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/tmp"), "PYTHONHOME": str(runtime),
+           "LD_LIBRARY_PATH": str(runtime / "lib"), "PYTHONNOUSERSITE": "1", "PYTHONDONTWRITEBYTECODE": "1",
+           "FLAPCOSIM_FMU_CACHE_DIR": os.environ.get("FLAPCOSIM_FMU_CACHE_DIR", str(runtime / "numba_cache"))}
+    result = subprocess.run([str(runtime / "bin" / "python3"), "-c", code], env=env, capture_output=True, text=True)
+    if result.returncode != 0:
+        raise RuntimeError(f"compiling the solver kernels in the FMU's runtime failed:\n{result.stderr[-2000:]}")
 
 
 def main(argv: list[str] | None = None) -> int:

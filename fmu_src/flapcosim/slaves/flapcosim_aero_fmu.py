@@ -1,9 +1,9 @@
 """The UVLM aerodynamics as an FMI 2.0 co-simulation slave (pythonfmu), with rollback.
 
-The module name is unique on purpose: pythonfmu imports the slave script by its
-module name into the host's interpreter, and two FMUs whose scripts share a name
-would silently run the first one's code. The FMU does not bundle `flapcosim`; the
-importing Python must have it installed (README, "The aerodynamics FMU").
+The module name is unique on purpose: the FMU's worker process imports the slave
+script by its module name (resources/slavemodule.txt), and the build imports it
+beside other slaves. The FMU bundles flapcosim and the Python it runs in
+(docs/fmu.md).
 
 Semantics (spec/equations.md, "How this maps onto FMI"):
 - the 12 state inputs are the interval-END trial state x^(k)_{n+1};
@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 import traceback
 from pathlib import Path
 from typing import Any
@@ -174,6 +175,7 @@ class FlapcosimAero(Fmi2Slave):
         self._real = np.zeros(N_REAL)
         self._real[VR_DT] = float(defaults.get("dt", FALLBACK_DT))
         self._circulation_of: Any = None  # the snapshot _real[VR_CIRCULATION] belongs to
+        self._output_index: np.ndarray | None = None  # VRs of fmi_real_output_bytes
         self._t_start = 0.0
         self._model: Any = None
         self._identity: dict | None = None  # of _model (flapcosim.state_identity), for saved states
@@ -181,6 +183,7 @@ class FlapcosimAero(Fmi2Slave):
         self._snapshot: Any = None
         self._init_error: str | None = None
         self._failed = 0  # fmu.error
+        self.fmi_profile_compute_ns = 0  # the last core step's wall time (the worker's request profile)
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=100 * self._real[VR_DT],
                                                     step_size=self._real[VR_DT])
         self._register_ports()
@@ -255,6 +258,14 @@ class FlapcosimAero(Fmi2Slave):
             self._real[VR_STATE] = values
             return
         super().set_real(vrs, values)
+
+    def fmi_real_output_bytes(self, vrs: list[int]) -> bytes:
+        """The worker's doStep reply: these Real outputs as little-endian doubles, in one copy."""
+        if self._output_index is None or len(self._output_index) != len(vrs):
+            self._output_index = np.asarray(vrs, dtype=np.intp)
+            if any(not 0 <= vr < N_REAL or vr == VR_CIRCULATION for vr in vrs):
+                raise ValueError(f"not a cached Real output among value references {vrs}")
+        return self._real[self._output_index].astype("<f8", copy=False).tobytes()
 
     def get_real(self, vrs: list[int]) -> list[float]:
         if vrs == _LOAD_VR_LIST:
@@ -341,9 +352,11 @@ class FlapcosimAero(Fmi2Slave):
     def _publish(self, snapshot: Any, load: Any) -> None:
         """Make `snapshot` current and its load the outputs."""
         self._snapshot = snapshot
-        self._real[VR_LOAD] = load.vector()
+        real = self._real
+        real[12:15] = load.force_earth
+        real[15:18] = load.moment_earth
         coefficients = load.coefficients
-        self._real[VR_COEFFICIENTS] = [coefficients[name] for name in COEFFICIENT_NAMES]
+        real[VR_COEFFICIENTS] = [coefficients[name] for name in COEFFICIENT_NAMES]
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._snapshot is None:
@@ -357,13 +370,13 @@ class FlapcosimAero(Fmi2Slave):
             return self._fail(f"doStep at t = {current_time!r}: the FMU state is at t = {t_snapshot!r}; "
                               "restore the snapshot of that time first (fmi2SetFMUstate)")
         try:
-            # Looked up per call (a dict lookup): keeps one code path with the
-            # in-process runner and lets a benchmark time the core step inside.
             from flapcosim.aerodynamics.solver import step
 
             # The core validates x_end: non-finite components (ValueError) and Euler
             # angles outside (-180, 180] (OrientationError), naming the ports.
+            started = time.perf_counter_ns()
             snapshot, load = step(self._model, self._snapshot, self._real[VR_STATE].copy())
+            self.fmi_profile_compute_ns = time.perf_counter_ns() - started
         except Exception as exc:  # noqa: BLE001 - an exception would be fmi2Fatal
             return self._fail(f"doStep at t = {current_time!r} failed: {_describe(exc)}")
         self._publish(snapshot, load)
@@ -385,7 +398,13 @@ class FlapcosimAero(Fmi2Slave):
     def _set_fmu_state(self, state: AeroFmuState) -> None:
         """Restore a state; StateMismatchError / StateBytesError, and the instance
         unchanged, when it is not a state of this FMU and model."""
-        snapshot = self._checked_snapshot(state)
+        if (type(state) is AeroFmuState and state.identity is not None and state.identity is self._identity
+                and state._pending is None and self._snapshot is not None):  # noqa: SLF001
+            # Taken from this instance, or checked in full at an earlier restore (the
+            # saved variables are read-only): the trial-cycle path, nothing to check.
+            snapshot = state._snapshot  # noqa: SLF001
+        else:
+            snapshot = self._checked_snapshot(state)
         # The snapshot is immutable, so the reference is safe; the variables are
         # copied out of the saved array, so the saved state can be restored again.
         self._snapshot = snapshot

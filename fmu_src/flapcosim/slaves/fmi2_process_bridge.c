@@ -14,13 +14,17 @@
  * checked by the worker, which answers every call with a status and log messages.
  *
  * Wire format (both directions little-endian, one stream socket):
- *   request  = u32 body_length, u32 opcode, body
- *   reply    = u32 body_length, i32 status, u32 log_count,
+ *   request  = u32 body_length, u32 opcode (| OP_DEFERRED), body
+ *   reply    = u32 body_length, i32 status, i32 deferred_status, u32 flags, u32 log_count,
  *              log_count x (i32 status, str category, str message), payload
  *   str      = u32 length, bytes (no terminator)
- * Set calls and fmi2SetFMUstate/fmi2FreeFMUstate are pipelined: their replies are
- * read before the next call that needs an answer. A deferred call's failure is
- * reported by that next call (fmi2Error, with the deferred call's message).
+ * fmi2SetReal and fmi2Get/Set/FreeFMUstate are pipelined: sent with
+ * OP_DEFERRED, they get no reply of their own. The reply to the next call that needs an
+ * answer carries their worst status (deferred_status) and their log messages, so a
+ * deferred call's failure is reported by that next call (fmi2Error, with the deferred
+ * call's message). Only the library sends unasked, so the two sides never both block
+ * in send(). flags bit 0: the worker polls for the next request for a while (see
+ * await_reply).
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -60,15 +64,13 @@ enum {
     OP_DO_STEP = 20, OP_GET_STATUS = 21,
     OP_GET_STATE = 30, OP_SET_STATE = 31, OP_FREE_STATE = 32, OP_SERIALIZE = 33, OP_DESERIALIZE = 34,
 };
-#define PROTOCOL_VERSION 1u
+#define OP_DEFERRED 0x80000000u
+#define PROTOCOL_VERSION 2u
 #define RUNTIME_DIR "flapcosim_runtime"
 #define WORKER_MODULE "flapcosim.slaves.fmi_worker"
 #define HELLO_TIMEOUT_MS 300000
 #define FREE_TIMEOUT_MS 10000
 #define MAX_FRAME (1u << 31)
-/* Replies of pipelined calls left unread at most: the socket buffers must hold them,
-   or worker and library would both block in send() (a deadlock). */
-#define MAX_PENDING 32u
 
 /* ------------------------------------------------------------------ buffers */
 typedef struct { unsigned char *data; size_t len, cap; int failed; } Buf;
@@ -138,9 +140,8 @@ typedef struct Instance {
     pid_t pid;
     int fatal;
     char *stderr_path;
-    unsigned pending;          /* replies of pipelined calls not read yet */
-    int deferred_status;       /* worst status among pipelined calls since the last sync */
-    char *deferred_message;
+    unsigned unanswered;       /* pipelined calls sent since the last reply */
+    int deferred_status;       /* worst status of the pipelined calls the last reply covered */
     StateHandle *states;
     /* Real variables: value references, settable flags and a cache of the values the
        worker sent after its last doStep (valid until anything else touches the slave). */
@@ -153,6 +154,10 @@ typedef struct Instance {
     int mode;                  /* mirrors the worker's mode for the local set-call checks */
     char **strings;            /* what the last fmi2GetString returned */
     size_t n_strings;
+    uint64_t took_ns[2][4];    /* how long the last 4 doSteps (0) / other answered calls (1) took */
+    unsigned took_next[2];
+    uint64_t last_reply_ns;    /* when the last reply arrived (CLOCK_MONOTONIC) */
+    int worker_polls;          /* the last reply said: the worker polls for the next request */
     unsigned char *serial;     /* bytes of the last serialized state */
     size_t serial_len;
     uint64_t serial_id;
@@ -233,6 +238,78 @@ static int read_all(int fd, void *data, size_t n, int timeout_ms) {
     return 0;
 }
 
+/* ----------------------------------------------------------- waiting for a reply */
+/* A thread that blocks in poll() is put to sleep, and the worker's reply must wake it:
+   on a virtual machine whose idle CPU halts that costs 50-150 us, per answered call.
+   So the library sleeps only until shortly before the reply is due (the shortest time
+   this kind of call took lately) and polls the socket from then on, for a bounded
+   time, before it blocks. FLAPCOSIM_FMU_SPIN_US sets that bound (0: always block).
+   One exception: a short call to a worker that was idle. The request has just woken
+   it, and the scheduler likes to put a woken process on its waker's CPU; polling there
+   would keep it from running (measured: 2 ms instead of 0.4 ms per call). */
+#define SPIN_LEAD_NS 300000ull      /* start polling this long before the reply is due */
+#define SPIN_DEFAULT_US 1000u       /* poll at most this long (past the start of polling) */
+#define WORKER_AWAKE_NS 400000ull   /* a polling worker polls at least this long (fmi_worker) */
+
+static uint64_t now_ns(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
+}
+
+/* The polling bound, and how long after its reply a polling worker surely still polls
+   (the worker reads the same variable: it polls that long, by default 500 us). */
+static uint64_t spin_budget_ns(uint64_t *worker_awake_ns) {
+    static int known = 0;
+    static uint64_t budget = SPIN_DEFAULT_US * 1000ull, awake = WORKER_AWAKE_NS;
+    if (!known) {
+        const char *text = getenv("FLAPCOSIM_FMU_SPIN_US");
+        if (text && *text) {
+            char *end = NULL;
+            unsigned long v = strtoul(text, &end, 10);
+            if (end && *end == '\0' && v <= 100000ul) {
+                budget = (uint64_t)v * 1000ull;
+                awake = budget * 4 / 5;
+            }
+        }
+        known = 1;
+    }
+    *worker_awake_ns = awake;
+    return budget;
+}
+
+/* Return once the socket is readable, or once polling gave up (the read then blocks). */
+static inline void cpu_relax(void) {
+#if defined(__x86_64__) || defined(__i386__)
+    __builtin_ia32_pause();
+#elif defined(__aarch64__)
+    __asm__ __volatile__("yield");
+#endif
+}
+
+static void await_reply(Instance *in, int slot, uint64_t sent_ns) {
+    uint64_t awake = 0, budget = spin_budget_ns(&awake);
+    if (budget == 0) return;
+    struct pollfd pfd = { in->sock, POLLIN, 0 };
+    uint64_t expect = in->took_ns[slot][0];  /* the shortest of the last few: a reply is rarely earlier */
+    for (int k = 1; k < 4; k++)
+        if (in->took_ns[slot][k] < expect) expect = in->took_ns[slot][k];
+    if (expect <= SPIN_LEAD_NS && !(in->worker_polls && sent_ns - in->last_reply_ns < awake))
+        return;  /* a short call to a worker that was idle: see above */
+    if (expect > SPIN_LEAD_NS) {
+        uint64_t nap = expect - SPIN_LEAD_NS;
+        struct timespec ts = { (time_t)(nap / 1000000000ull), (long)(nap % 1000000000ull) };
+        int r = ppoll(&pfd, 1, &ts, NULL);
+        if (r != 0) return;  /* the reply came early (or an error, which the read reports) */
+    }
+    uint64_t deadline = now_ns() + budget;
+    for (;;) {
+        if (poll(&pfd, 1, 0) != 0) return;
+        if (now_ns() > deadline) return;
+        for (int k = 0; k < 32; k++) cpu_relax();
+    }
+}
+
 static void describe_worker_end(Instance *in, const char *what) {
     int status = 0;
     char how[128] = "is not answering";
@@ -271,23 +348,51 @@ static void mark_fatal(Instance *in, const char *what) {
 
 static int send_request(Instance *in, uint32_t op, const Buf *body) {
     if (body && body->failed) return -1;
-    uint32_t header[2] = { (uint32_t)((body ? body->len : 0) + 4), op };
-    if (write_all(in->sock, header, sizeof header) != 0) return -1;
-    if (body && body->len && write_all(in->sock, body->data, body->len) != 0) return -1;
-    return 0;
+    size_t n = body ? body->len : 0;
+    uint32_t header[2] = { (uint32_t)(n + 4), op };
+    if (n == 0 || n > 4096) {
+        if (write_all(in->sock, header, sizeof header) != 0) return -1;
+        return n ? write_all(in->sock, body->data, n) : 0;
+    }
+    unsigned char frame[sizeof header + 4096];  /* one send, one wake-up, for the usual small request */
+    memcpy(frame, header, sizeof header);
+    memcpy(frame + sizeof header, body->data, n);
+    return write_all(in->sock, frame, sizeof header + n);
 }
 
 /* Read one reply; forwards its log messages. Returns its status, or -1 on a broken
    pipe/frame (then the instance is fatal). `payload` (may be NULL) receives the rest. */
 static int read_reply(Instance *in, Buf *payload, int timeout_ms) {
+    /* Usually the whole reply arrives at once: one recv() into the stack. Nothing else can
+       follow it (only answered calls get replies), so more bytes than its frame is an error. */
+    unsigned char first[4096];
+    size_t got = 0;
+    while (got < 4) {
+        if (timeout_ms >= 0) {
+            struct pollfd pfd = { in->sock, POLLIN, 0 };
+            int r = poll(&pfd, 1, timeout_ms);
+            if (r < 0 && errno == EINTR) continue;
+            if (r <= 0) return -1;
+        }
+        ssize_t k = recv(in->sock, first + got, sizeof first - got, 0);
+        if (k < 0 && errno == EINTR) continue;
+        if (k <= 0) return -1;
+        got += (size_t)k;
+    }
     uint32_t len = 0;
-    int r = read_all(in->sock, &len, 4, timeout_ms);
-    if (r != 0 || len < 8 || len > MAX_FRAME) return -1;
+    memcpy(&len, first, 4);
+    if (len < 12 || len > MAX_FRAME || got > 4 + (size_t)len) return -1;
     unsigned char *frame = malloc(len);
     if (!frame) return -1;
-    if (read_all(in->sock, frame, len, timeout_ms) != 0) { free(frame); return -1; }
+    memcpy(frame, first + 4, got - 4);
+    if (got - 4 < len && read_all(in->sock, frame + (got - 4), len - (got - 4), timeout_ms) != 0) {
+        free(frame);
+        return -1;
+    }
     Reader rdr = { frame, len, 0 };
     int32_t status = rd_i32(&rdr);
+    int32_t deferred = rd_i32(&rdr);
+    uint32_t flags = rd_u32(&rdr);
     uint32_t nlogs = rd_u32(&rdr);
     for (uint32_t k = 0; k < nlogs && !rdr.bad; k++) {
         int32_t ls = rd_i32(&rdr);
@@ -296,21 +401,16 @@ static int read_reply(Instance *in, Buf *payload, int timeout_ms) {
         if (!rdr.bad) log_msg(in, (fmi2Status)ls, cat, "%s", msg);
         free(cat); free(msg);
     }
-    if (rdr.bad || status < 0 || status > fmi2Pending) { free(frame); return -1; }
+    if (rdr.bad || status < 0 || status > fmi2Pending || deferred < 0 || deferred > fmi2Fatal) {
+        free(frame);
+        return -1;
+    }
+    in->deferred_status = deferred;
+    in->worker_polls = (flags & 1u) != 0;
+    in->unanswered = 0;
     if (payload) { payload->len = 0; buf_put(payload, rdr.p, rdr.left); }
     free(frame);
     return status;
-}
-
-/* Read the replies of pipelined calls; remembers the worst status. */
-static int drain_pending(Instance *in) {
-    while (in->pending > 0) {
-        int s = read_reply(in, NULL, -1);
-        in->pending--;
-        if (s < 0) return -1;
-        if (s > in->deferred_status) in->deferred_status = s;
-    }
-    return 0;
 }
 
 static fmi2Status combine(Instance *in, int status) {
@@ -323,28 +423,32 @@ static fmi2Status combine(Instance *in, int status) {
     return (fmi2Status)worst;
 }
 
-/* A call that needs its answer: drain, send, read. */
+/* A call that needs its answer: send, read (with the pipelined calls' statuses). */
 static fmi2Status call(Instance *in, uint32_t op, const Buf *body, Buf *payload, const char *what) {
     if (in->fatal) {
         log_msg(in, fmi2Error, "logStatusError", "%s: the instance is unusable after a fatal error", what);
         return fmi2Error;
     }
-    if (drain_pending(in) != 0 || send_request(in, op, body) != 0) { mark_fatal(in, what); return fmi2Fatal; }
+    if (send_request(in, op, body) != 0) { mark_fatal(in, what); return fmi2Fatal; }
+    int slot = op == OP_DO_STEP ? 0 : 1;
+    uint64_t sent = now_ns();
+    await_reply(in, slot, sent);
     int s = read_reply(in, payload, -1);
+    in->last_reply_ns = now_ns();
+    in->took_ns[slot][in->took_next[slot]++ % 4] = in->last_reply_ns - sent;
     if (s < 0) { mark_fatal(in, what); return fmi2Fatal; }
     if (s == fmi2Fatal) in->fatal = 1;
     return combine(in, s);
 }
 
-/* A pipelined call: send only. */
+/* A pipelined call: send only; the next reply reports it. */
 static fmi2Status call_deferred(Instance *in, uint32_t op, const Buf *body, const char *what) {
     if (in->fatal) {
         log_msg(in, fmi2Error, "logStatusError", "%s: the instance is unusable after a fatal error", what);
         return fmi2Error;
     }
-    if (in->pending >= MAX_PENDING && drain_pending(in) != 0) { mark_fatal(in, what); return fmi2Fatal; }
-    if (send_request(in, op, body) != 0) { mark_fatal(in, what); return fmi2Fatal; }
-    in->pending++;
+    if (send_request(in, op | OP_DEFERRED, body) != 0) { mark_fatal(in, what); return fmi2Fatal; }
+    in->unanswered++;
     return fmi2OK;
 }
 
@@ -567,7 +671,7 @@ static int start_worker(Instance *in, const char *resources) {
 
 static void stop_worker(Instance *in) {
     if (in->sock >= 0) {
-        if (!in->fatal && drain_pending(in) == 0 && send_request(in, OP_FREE, NULL) == 0)
+        if (!in->fatal && send_request(in, OP_FREE, NULL) == 0)
             read_reply(in, NULL, FREE_TIMEOUT_MS);
         close(in->sock);
         in->sock = -1;
@@ -823,7 +927,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     if (nvr == 0) LEAVE(fmi2OK);
     REQUIRE_PTR(vr, "vr[]");
     REQUIRE_PTR(value, "value[]");
-    if (in->real_cache_valid && in->pending == 0 && in->deferred_status == fmi2OK) {
+    if (in->real_cache_valid && in->unanswered == 0) {
         size_t i = 0;
         for (; i < nvr; i++) {
             long k = real_index(in, vr[i]);
@@ -1069,9 +1173,12 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     int fresh = 0;
     StateHandle *h = state_to_fill(in, FMUstate, WHAT, &fresh);
     if (!h) LEAVE(fmi2Error);
+    /* Pipelined like fmi2SetFMUstate: the handle is ours to give, so nothing needs the
+       worker's answer now. Should the worker fail to take the state, the next answered
+       call reports it, and using the handle then gets fmi2Error saying why. */
     Buf body = { 0 };
     buf_u64(&body, h->id);
-    fmi2Status s = call(in, OP_GET_STATE, &body, NULL, WHAT);
+    fmi2Status s = call_deferred(in, OP_GET_STATE, &body, WHAT);
     buf_free(&body);
     LEAVE(state_filled(in, h, fresh, s, FMUstate));
 }

@@ -2,7 +2,11 @@
 
 Started by fmi2Instantiate as `<resources>/flapcosim_runtime/bin/python3 -m
 flapcosim.slaves.fmi_worker 3`, with the socket to the host on fd 3. It answers each
-request with a status and the slave's log messages (wire format in the C file).
+request with a status and the slave's log messages, except the pipelined ones (flag
+OP_DEFERRED: set-real, set-state, free-state), whose statuses and messages go with the
+next reply (wire format in the C file). Between requests it polls the socket for a
+short while before it blocks (FLAPCOSIM_FMU_SPIN_US, as in the C library), so that
+a request that follows a reply closely does not pay for waking a sleeping process.
 
 The FMI 2.0 co-simulation semantics live here, the same for every slave:
 - modes: instantiated -> initialization -> step -> terminated; a call that is illegal
@@ -29,7 +33,8 @@ import traceback
 from pathlib import Path
 from typing import Any, Callable
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
+OP_DEFERRED = 0x80000000
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 (OP_INSTANTIATE, OP_SETUP, OP_ENTER_INIT, OP_EXIT_INIT, OP_TERMINATE, OP_RESET, OP_FREE,
  OP_DEBUG_LOGGING) = range(1, 9)
@@ -59,6 +64,10 @@ class SlaveReportedError(FmiCallError):
     """The slave failed the call and logged why itself: fmi2Error, no message of ours."""
 
 
+_ARRAY_LAYOUTS: dict[tuple[str, int], struct.Struct] = {}
+_STEP_ARGS = struct.Struct("<ddI")  # doStep: currentCommunicationPoint, h, noSetFMUStatePriorToCurrentPoint
+
+
 class _Frame:
     """Bounds-checked reader of one request body."""
 
@@ -85,7 +94,14 @@ class _Frame:
         return self.take(self.u32()).decode("utf-8", errors="replace")
 
     def array(self, fmt: str, n: int) -> tuple:
-        return struct.unpack(f"<{n}{fmt}", self.take(n * struct.calcsize(fmt)))
+        layout = _ARRAY_LAYOUTS.get((fmt, n))
+        if layout is None:
+            layout = _ARRAY_LAYOUTS[(fmt, n)] = struct.Struct(f"<{n}{fmt}")
+        if n < 0 or self.pos + layout.size > len(self.data):
+            raise FmiCallError("malformed request from the FMU library")
+        out = layout.unpack_from(self.data, self.pos)
+        self.pos += layout.size
+        return out
 
 
 def _pack_str(text: str) -> bytes:
@@ -170,10 +186,14 @@ class Session:
         self.init_failed = False  # FMI's "error" state after a failed exitInitializationMode
         self.logging_on = False
         self.states: dict[int, tuple[str, float, Any]] = {}
+        self.untaken_states: set[int] = set()  # handles whose (pipelined) fmi2GetFMUstate failed
         self.real_vrs: list[int] = []  # Real outputs sent with every doStep reply (not those on request)
+        self.output_layout = struct.Struct("<0d")
+        self.dt: float | None = None  # the slave's step size, known once initialized
         self.settable_before_init: set[int] = set()
         self.settable_after_init: set[int] = set()
         self.pending_logs: list[tuple[int, str, str]] = []
+        self.slave_log_mark = 0  # the slave's messages from here on belong to the current request
 
     # --- logging ---------------------------------------------------------------------
     def log(self, status: int, message: str) -> None:
@@ -183,6 +203,8 @@ class Session:
 
     def take_logs(self) -> tuple[list[tuple[int, str, str]], int]:
         """The slave's queued messages plus ours, and the worst status among them."""
+        if not self.pending_logs and (self.slave is None or not self.slave.log_queue):
+            return [], OK  # the usual case, on every answered call
         logs = []
         if self.slave is not None:
             for msg in self.slave.log_queue:
@@ -190,12 +212,14 @@ class Session:
             self.slave.log_queue.clear()
         logs += self.pending_logs
         self.pending_logs = []
+        self.slave_log_mark = 0
         worst = max((s for s, _, _ in logs), default=OK)
         return logs, min(worst, ERROR)  # a slave's message alone never makes the instance unusable
 
     # --- helpers ---------------------------------------------------------------------
     def slave_logged_error(self) -> bool:
-        return any(int(msg.status) >= ERROR for msg in self.slave.log_queue)
+        """Whether the slave logged an error during the request being handled."""
+        return any(int(msg.status) >= ERROR for msg in list(self.slave.log_queue)[self.slave_log_mark:])
 
     def refuse(self, message: str) -> None:
         """Refuse the call: the slave's own error flag (`fmu.error`) says so too."""
@@ -251,6 +275,7 @@ class Session:
                 flags |= 4  # sent with every doStep reply: fmi2GetReal of outputs needs no round trip
                 self.real_vrs.append(vr)
             table += struct.pack("<IB", vr, flags)
+        self.output_layout = struct.Struct(f"<{len(self.real_vrs)}d")
         return struct.pack("<I", len(table) // 5) + table
 
     # --- lifecycle -------------------------------------------------------------------
@@ -303,6 +328,7 @@ class Session:
             self.init_failed = True
             raise SlaveReportedError("fmi2ExitInitializationMode failed")
         self.mode, self.init_failed = STEP, False
+        self.dt = self.step_size()  # a fixed parameter from here on: states of another dt are refused
         return b""
 
     def terminate(self, f: _Frame) -> bytes:
@@ -315,6 +341,7 @@ class Session:
     def reset(self, f: _Frame) -> bytes:
         self.take_logs()
         self.slave = self.slave_class(**self.kwargs)  # a fresh slave is the instantiated state
+        self.dt = None
         self.mode, self.time, self.start_time, self.stop_time = INSTANTIATED, 0.0, 0.0, None
         self.init_failed = False
         return b""
@@ -329,7 +356,8 @@ class Session:
     def set_real(self, f: _Frame) -> bytes:
         n = f.u32()
         vrs, values = f.array("I", n), f.array("d", n)
-        self.check_settable(vrs, "Real", "fmi2SetReal")
+        if self.mode != STEP or not self.settable_after_init.issuperset(vrs):
+            self.check_settable(vrs, "Real", "fmi2SetReal")  # the message, or the calls before initialization
         self.slave.set_real(list(vrs), list(values))
         return b""
 
@@ -390,10 +418,12 @@ class Session:
 
     # --- stepping --------------------------------------------------------------------
     def do_step(self, f: _Frame) -> bytes:
-        t, h, _no_set_prior = f.f64(), f.f64(), f.u32()
+        if len(f.data) != _STEP_ARGS.size:
+            raise FmiCallError("malformed request from the FMU library")
+        t, h, _no_set_prior = _STEP_ARGS.unpack(f.data)
         if self.mode != STEP:
             self.refuse(f"fmi2DoStep is not allowed in {self.mode} mode (allowed in: step)")
-        dt = self.step_size()
+        dt = self.dt if self.dt is not None else self.step_size()
         if not (math.isfinite(h) and h > 0.0):
             self.refuse(f"fmi2DoStep: communication step size {h!r} must be positive and finite")
         if math.isfinite(dt) and abs(h - dt) > _STEP_RTOL * dt:
@@ -410,33 +440,45 @@ class Session:
                 raise SlaveReportedError("fmi2DoStep failed")
             raise FmiCallError(f"fmi2DoStep at t = {t!r} failed; the FMU state is unchanged")
         self.time = self.time + dt if math.isfinite(dt) else t + h  # no drift from the host's rounding
-        values = self.slave.get_real(self.real_vrs)
-        return struct.pack(f"<{len(values)}d", *values)
+        packed = getattr(self.slave, "fmi_real_output_bytes", None)
+        if callable(packed):
+            return packed(self.real_vrs)
+        return self.output_layout.pack(*self.slave.get_real(self.real_vrs))
 
     # --- states ----------------------------------------------------------------------
     def get_state(self, f: _Frame) -> bytes:
         sid = f.u64()
+        # Pipelined: the host already holds handle `sid`. Should taking the state fail,
+        # this call's error goes with the next reply, and using the handle says why.
+        self.states.pop(sid, None)
+        self.untaken_states.add(sid)
         self.states[sid] = (self.mode, self.time, self.slave._get_fmu_state())  # noqa: SLF001
+        self.untaken_states.discard(sid)
         return b""
 
+    def saved_state(self, sid: int, call: str) -> tuple[str, float, Any]:
+        saved = self.states.get(sid)
+        if saved is None:
+            if sid in self.untaken_states:
+                raise FmiCallError(f"{call}: this state was never taken: the fmi2GetFMUstate that made it "
+                                   "failed (its message was reported then)")
+            raise FmiCallError(f"{call}: unknown state")
+        return saved
+
     def set_state(self, f: _Frame) -> bytes:
-        sid = f.u64()
-        if sid not in self.states:
-            raise FmiCallError("fmi2SetFMUstate: unknown state")
-        mode, time, state = self.states[sid]
+        mode, time, state = self.saved_state(f.u64(), "fmi2SetFMUstate")
         self.slave._set_fmu_state(state)  # noqa: SLF001 - raises (instance unchanged) on a mismatch
         self.mode, self.time = mode, time
         return b""
 
     def free_state(self, f: _Frame) -> bytes:
-        self.states.pop(f.u64(), None)
+        sid = f.u64()
+        self.states.pop(sid, None)
+        self.untaken_states.discard(sid)
         return b""
 
     def serialize(self, f: _Frame) -> bytes:
-        sid = f.u64()
-        if sid not in self.states:
-            raise FmiCallError("fmi2SerializeFMUstate: unknown state")
-        mode, time, state = self.states[sid]
+        mode, time, state = self.saved_state(f.u64(), "fmi2SerializeFMUstate")
         encode = getattr(self.slave, "serialize_state", None)
         payload = encode(state) if callable(encode) else type(self.slave)._fmu_state_to_bytes(state)  # noqa: SLF001
         mid = self.model_identifier.encode()
@@ -504,19 +546,85 @@ _DISPATCH: dict[int, Callable[[Session, _Frame], bytes]] = {
 
 
 # ----------------------------------------------------------------- the loop
-def _recv_exact(sock: socket.socket, n: int) -> bytes | None:
-    chunks, left = [], n
-    while left:
-        chunk = sock.recv(min(left, 1 << 20))
-        if not chunk:
-            return None
-        chunks.append(chunk)
-        left -= len(chunk)
-    return b"".join(chunks)
+_HEADER = struct.Struct("<II")
+_SPIN_DEFAULT_US = 500  # polls at least as long as the C library assumes (WORKER_AWAKE_NS)
 
 
-def _reply(sock: socket.socket, status: int, logs: list[tuple[int, str, str]], payload: bytes) -> None:
-    parts = [struct.pack("<iI", status, len(logs))]
+def spin_seconds(environ: dict[str, str] | os._Environ = os.environ) -> float:
+    """How long to poll for the next request before blocking (FLAPCOSIM_FMU_SPIN_US)."""
+    text = environ.get("FLAPCOSIM_FMU_SPIN_US", "")
+    if text.isdigit() and int(text) <= 100_000:
+        return int(text) * 1e-6
+    return _SPIN_DEFAULT_US * 1e-6
+
+
+class RequestReader:
+    """Request frames from the socket, read in as few system calls as they arrived in.
+
+    After a reply it polls for up to `spin_s` before it blocks, but only while the host's
+    last pause after a reply was that short: a request that follows its predecessor's
+    reply closely (a master's back-to-back trials) then costs no wake-up of a sleeping
+    process, and a worker whose host is busy elsewhere (with another FMU) does not poll
+    against it. Waits between pipelined requests of one burst do not count.
+    """
+
+    def __init__(self, sock: socket.socket, spin_s: float) -> None:
+        import select
+        import time
+
+        self.sock, self.spin_s = sock, spin_s
+        self.buffer = bytearray()
+        self.chunk = bytearray(1 << 16)
+        self.poller = select.poll()
+        self.poller.register(sock.fileno(), select.POLLIN)
+        self.clock = time.perf_counter
+        self.pause_s = 0.0  # the host's last pause between a reply and its next request
+        self.replied = False  # a reply was sent since the last request arrived
+
+    def will_poll(self) -> bool:
+        """Whether the wait after this reply starts by polling (the host library is told)."""
+        return self.spin_s > 0.0 and self.pause_s < self.spin_s
+
+    def _fill(self) -> bool:
+        started = self.clock()
+        if self.replied and self.will_poll():
+            deadline = started + self.spin_s
+            while not self.poller.poll(0) and self.clock() < deadline:
+                pass
+        n = self.sock.recv_into(self.chunk)
+        if self.replied:
+            self.pause_s, self.replied = self.clock() - started, False
+        if n == 0:
+            return False
+        self.buffer += memoryview(self.chunk)[:n]
+        return True
+
+    def next(self) -> tuple[int, bytes] | None:
+        """(opcode, body) of the next request; None once the host has gone."""
+        while len(self.buffer) < 8:
+            if not self._fill():
+                return None
+        length, op = _HEADER.unpack_from(self.buffer)
+        if length < 4:
+            raise ConnectionResetError("malformed request frame")
+        while len(self.buffer) < 4 + length:
+            if not self._fill():
+                return None
+        body = bytes(self.buffer[8:4 + length])
+        del self.buffer[:4 + length]
+        return op, body
+
+
+_PLAIN_REPLY = struct.Struct("<IiiII")
+REPLY_WORKER_POLLS = 1  # reply flag: the worker polls for the next request for a while
+
+
+def _reply(sock: socket.socket, status: int, deferred: int, logs: list[tuple[int, str, str]],
+           payload: bytes, flags: int = 0) -> None:
+    if not logs:
+        sock.sendall(_PLAIN_REPLY.pack(16 + len(payload), status, deferred, flags, 0) + payload)
+        return
+    parts = [struct.pack("<iiII", status, deferred, flags, len(logs))]
     for s, category, message in logs:
         parts.append(struct.pack("<i", s) + _pack_str(category) + _pack_str(message))
     parts.append(payload)
@@ -524,46 +632,106 @@ def _reply(sock: socket.socket, status: int, logs: list[tuple[int, str, str]], p
     sock.sendall(struct.pack("<I", len(body)) + body)
 
 
-def serve(sock: socket.socket) -> int:
+def handle(session: Session, op: int, body: bytes) -> tuple[int, bytes]:
+    """Run one request: (status, payload); messages are queued in the session."""
+    handler = _DISPATCH.get(op)
+    payload, status = b"", OK
+    # Messages queued before this request belong to pipelined ones (reported as such).
+    ours_from = len(session.pending_logs)
+    slave_from = session.slave_log_mark = len(session.slave.log_queue) if session.slave is not None else 0
+    try:
+        if handler is None:
+            raise FmiCallError(f"unknown request {op}")
+        if session.slave is None and op != OP_INSTANTIATE:
+            raise FmiCallError("the instance was not instantiated")
+        payload = handler(session, _Frame(body))
+    except SlaveReportedError:
+        status = ERROR
+    except FmiCallError as exc:
+        session.log(ERROR, str(exc))
+        status = ERROR
+    except Exception as exc:  # noqa: BLE001 - a slave's exception is an error of that call
+        session.log(ERROR, f"{_describe(exc)}\n{''.join(traceback.format_tb(exc.__traceback__)[-3:])}")
+        status = ERROR
+    slave_queue = session.slave.log_queue if session.slave is not None else ()
+    if len(session.pending_logs) > ours_from or len(slave_queue) > slave_from:
+        worst = max([s for s, _, _ in session.pending_logs[ours_from:]]
+                    + [int(m.status) for m in list(slave_queue)[slave_from:]], default=OK)
+        status = max(status, min(worst, ERROR))  # a slave that logged an error without raising fails the call
+    return status, (payload if status < ERROR else b"")
+
+
+class RequestProfile:
+    """FLAPCOSIM_FMU_PROFILE=PATH: one line per request, for finding where an FMU run's time goes.
+
+    PATH is a file, or a folder that gets one file per worker process
+    (`flapcosim-fmu-<pid>.profile`) for a host with several of these FMUs.
+
+    Columns: opcode (with OP_DEFERRED), CLOCK_MONOTONIC ns when the request was read
+    and when it was answered, and the slave's own compute time in ns for that request
+    (its `fmi_profile_compute_ns` attribute, 0 where it has none). The host's clock
+    (time.perf_counter on Linux) is the same clock, so a host can subtract.
+    """
+
+    _KEEP = 4096  # records held in memory between writes: recording must cost next to nothing
+
+    def __init__(self, path: str) -> None:
+        import time
+
+        if os.path.isdir(path):
+            path = os.path.join(path, f"flapcosim-fmu-{os.getpid()}.profile")
+        self.file = open(path, "a", encoding="ascii")  # noqa: SIM115 - closed at exit
+        self.clock = time.perf_counter_ns
+        self.records: list[tuple[int, int, int, int]] = []
+
+    def record(self, op: int, started_ns: int, slave: Any) -> None:
+        compute = getattr(slave, "fmi_profile_compute_ns", 0) if slave is not None else 0
+        self.records.append((op, started_ns, self.clock(), compute or 0))
+        if compute:
+            slave.fmi_profile_compute_ns = 0
+        if len(self.records) >= self._KEEP:
+            self.flush()
+
+    def flush(self) -> None:
+        self.file.write("".join(f"{op} {a} {b} {int(c)}\n" for op, a, b, c in self.records))
+        self.file.flush()
+        self.records.clear()
+
+    def close(self) -> None:
+        self.flush()
+        self.file.close()
+
+
+def serve(sock: socket.socket, spin_s: float = 0.0, profile: RequestProfile | None = None) -> int:
     session = Session()
-    _reply(sock, OK, [], struct.pack("<I", PROTOCOL_VERSION))
+    _reply(sock, OK, OK, [], struct.pack("<I", PROTOCOL_VERSION))
+    requests = RequestReader(sock, spin_s)
+    deferred = OK  # worst status of the pipelined requests since the last reply
+    started = 0
     while True:
-        header = _recv_exact(sock, 8)
-        if header is None:
+        request = requests.next()
+        if request is None:
             return 0  # the host went away (or freed the instance without OP_FREE)
-        length, op = struct.unpack("<II", header)
-        body = _recv_exact(sock, length - 4) if length > 4 else b""
-        if body is None:
-            return 0
+        op, body = request
+        if profile is not None:
+            started = profile.clock()
         if op == OP_FREE:
-            _reply(sock, OK, [], b"")
+            _reply(sock, OK, OK, [], b"")
             return 0
-        handler = _DISPATCH.get(op)
-        payload, status = b"", OK
-        try:
-            if handler is None:
-                raise FmiCallError(f"unknown request {op}")
-            if session.slave is None and op != OP_INSTANTIATE:
-                raise FmiCallError("the instance was not instantiated")
-            payload = handler(session, _Frame(body))
-        except SlaveReportedError:
-            status = ERROR
-        except FmiCallError as exc:
-            session.log(ERROR, str(exc))
-            status = ERROR
-        except Exception as exc:  # noqa: BLE001 - a slave's exception is an error of that call
-            session.log(ERROR, f"{_describe(exc)}\n{''.join(traceback.format_tb(exc.__traceback__)[-3:])}")
-            status = ERROR
-        logs, worst = session.take_logs()
-        if status == OK and worst >= ERROR:
-            status = ERROR  # e.g. a slave that logged an error without raising
-        elif status == OK:
-            status = worst
-        if status >= ERROR:
-            payload = b""
+        status, payload = handle(session, op & ~OP_DEFERRED, body)
+        if op & OP_DEFERRED:
+            deferred = max(deferred, status)  # its messages stay queued for the next reply
+            if profile is not None:
+                profile.record(op, started, session.slave)
+            continue
+        logs, _ = session.take_logs()
         if not session.logging_on:
             logs = [entry for entry in logs if entry[0] != OK]
-        _reply(sock, status, logs, payload)
+        if profile is not None:
+            profile.record(op, started, session.slave)
+        _reply(sock, status, deferred, logs, payload, REPLY_WORKER_POLLS if requests.will_poll() else 0)
+        requests.replied = True
+        deferred = OK
 
 
 def main(argv: list[str]) -> int:
@@ -579,12 +747,20 @@ def main(argv: list[str]) -> int:
     except Exception as exc:  # noqa: BLE001 - a cache problem must not stop the FMU
         print(f"flapcosim FMU worker: numba cache not configured: {_describe(exc)}", file=sys.stderr)
     sock = socket.socket(fileno=fd)
+    profile = None
+    if os.environ.get("FLAPCOSIM_FMU_PROFILE"):
+        try:
+            profile = RequestProfile(os.environ["FLAPCOSIM_FMU_PROFILE"])
+        except OSError as exc:
+            print(f"flapcosim FMU worker: no request profile: {_describe(exc)}", file=sys.stderr)
     try:
-        return serve(sock)
+        return serve(sock, spin_seconds(), profile)
     except (BrokenPipeError, ConnectionResetError):
         return 0
     finally:
         sock.close()
+        if profile is not None:
+            profile.close()
 
 
 if __name__ == "__main__":

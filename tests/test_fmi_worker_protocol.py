@@ -1,0 +1,236 @@
+"""The FMU worker's side of the wire (flapcosim.slaves.fmi_worker), driven directly.
+
+The C library's side is tested through real hosts (test_fmi2_probe, test_fmu_foreign_hosts);
+here: request framing, pipelined (deferred) calls whose failure goes with the next reply,
+the polling decision the worker reports to the library, and the request profile.
+"""
+from __future__ import annotations
+
+import socket
+import struct
+import sys
+import textwrap
+import threading
+from pathlib import Path
+
+import pytest
+
+from flapcosim.slaves import fmi_worker as w
+
+OK, ERROR = w.OK, w.ERROR
+
+
+def frame(op: int, body: bytes = b"") -> bytes:
+    return struct.pack("<II", len(body) + 4, op) + body
+
+
+def pack_str(text: str) -> bytes:
+    raw = text.encode()
+    return struct.pack("<I", len(raw)) + raw
+
+
+# ------------------------------------------------------------------ framing and polling
+def test_request_reader_reassembles_split_and_joined_frames():
+    host, worker = socket.socketpair()
+    reader = w.RequestReader(worker, spin_s=0.0)
+    big = bytes(range(256)) * 600  # > one 64 KiB receive
+    stream = frame(10, b"abc") + frame(20, b"") + frame(34, big)
+    for k in range(0, len(stream), 7777):  # arbitrary cut points, inside headers too
+        host.sendall(stream[k:k + 7777])
+    assert reader.next() == (10, b"abc")
+    assert reader.next() == (20, b"")
+    assert reader.next() == (34, big)
+    host.close()
+    assert reader.next() is None  # the host went away
+    worker.close()
+
+
+def test_request_reader_rejects_a_frame_shorter_than_its_opcode():
+    host, worker = socket.socketpair()
+    host.sendall(struct.pack("<II", 2, 10))
+    with pytest.raises(ConnectionResetError):
+        w.RequestReader(worker, spin_s=0.0).next()
+    host.close()
+    worker.close()
+
+
+def test_the_worker_polls_only_after_short_pauses_of_the_host():
+    host, worker = socket.socketpair()
+    reader = w.RequestReader(worker, spin_s=0.002)
+    assert reader.will_poll()  # nothing known yet: poll
+    reader.replied = True
+    host.sendall(frame(20))
+    assert reader.next() == (20, b"") and reader.pause_s < 0.002
+    assert reader.will_poll()
+    reader.replied = True
+    threading.Timer(0.05, host.sendall, args=(frame(20),)).start()  # a host busy elsewhere for 50 ms
+    assert reader.next() == (20, b"")
+    assert reader.pause_s >= 0.04 and not reader.will_poll()
+    # a pipelined request waited for inside a burst does not count as the host's pause
+    threading.Timer(0.05, host.sendall, args=(frame(10 | w.OP_DEFERRED),)).start()
+    assert reader.next() == (10 | w.OP_DEFERRED, b"")
+    assert not reader.will_poll()
+    assert not w.RequestReader(worker, spin_s=0.0).will_poll()
+    host.close()
+    worker.close()
+
+
+@pytest.mark.parametrize(("value", "seconds"), [("", 500e-6), ("0", 0.0), ("250", 250e-6), ("abc", 500e-6),
+                                                ("-5", 500e-6), ("1e3", 500e-6), ("100001", 500e-6)])
+def test_spin_setting(value, seconds):
+    assert w.spin_seconds({"FLAPCOSIM_FMU_SPIN_US": value}) == pytest.approx(seconds)
+
+
+# ------------------------------------------------------------------ pipelined state calls
+class _Queue(list):
+    pass
+
+
+class _FakeSlave:
+    """Just what Session.handle touches; taking a state fails on request."""
+
+    def __init__(self) -> None:
+        self.log_queue = _Queue()
+        self.fail_next_get = False
+        self.value = 0
+
+    def _get_fmu_state(self):
+        if self.fail_next_get:
+            raise MemoryError("no room for the state")
+        return self.value
+
+    def _set_fmu_state(self, state) -> None:
+        self.value = state
+
+
+def _session() -> w.Session:
+    session = w.Session()
+    session.slave = _FakeSlave()
+    session.mode = w.STEP
+    return session
+
+
+def test_a_failed_pipelined_get_state_is_reported_and_its_handle_says_why():
+    session = _session()
+    status, _ = w.handle(session, w.OP_GET_STATE, struct.pack("<Q", 7))
+    assert status == OK and 7 in session.states
+    session.slave.fail_next_get = True
+    status, _ = w.handle(session, w.OP_GET_STATE, struct.pack("<Q", 8))
+    assert status == ERROR
+    logs, _ = session.take_logs()
+    assert any("no room for the state" in message for _, _, message in logs)
+    for op in (w.OP_SET_STATE, w.OP_SERIALIZE):
+        status, _ = w.handle(session, op, struct.pack("<Q", 8))
+        assert status == ERROR
+        logs, _ = session.take_logs()
+        assert any("never taken" in message and "fmi2GetFMUstate" in message for _, _, message in logs), logs
+    # taking it again over the same handle succeeds; freeing forgets both tables
+    session.slave.fail_next_get = False
+    assert w.handle(session, w.OP_GET_STATE, struct.pack("<Q", 8))[0] == OK
+    assert w.handle(session, w.OP_SET_STATE, struct.pack("<Q", 8))[0] == OK
+    w.handle(session, w.OP_FREE_STATE, struct.pack("<Q", 8))
+    assert 8 not in session.states and 8 not in session.untaken_states
+    status, _ = w.handle(session, w.OP_SET_STATE, struct.pack("<Q", 8))
+    assert status == ERROR and "unknown state" in session.take_logs()[0][-1][2]
+
+
+def test_messages_queued_by_earlier_requests_do_not_fail_a_later_one():
+    session = _session()
+    session.slave.log_queue.append(type("Msg", (), {"status": ERROR, "category": "logStatusError", "msg": "old"})())
+    status, _ = w.handle(session, w.OP_GET_STATE, struct.pack("<Q", 1))
+    assert status == OK  # the queued error belongs to an earlier (pipelined) request
+    assert not session.slave_logged_error()
+
+
+# ------------------------------------------------------------------ the loop, over a socket
+_TINY_SLAVE = textwrap.dedent('''
+    from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+    from pythonfmu.enums import Fmi2Status
+
+    class TinySlave(Fmi2Slave):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.u, self.y = 0.0, 0.0
+            self.register_variable(Real("u", causality=Fmi2Causality.input))
+            self.register_variable(Real("y", causality=Fmi2Causality.output))
+
+        def fmi_step_size(self):
+            return 0.5
+
+        def do_step(self, current_time, step_size):
+            self.y = 2.0 * self.u
+            self.fmi_profile_compute_ns = 1234
+            return True
+''')
+
+
+def _read_reply(sock: socket.socket) -> tuple[int, int, int, list[str], bytes]:
+    def exact(n: int) -> bytes:
+        data = b""
+        while len(data) < n:
+            chunk = sock.recv(n - len(data))
+            assert chunk, "the worker closed the socket"
+            data += chunk
+        return data
+
+    (length,) = struct.unpack("<I", exact(4))
+    body = exact(length)
+    status, deferred, flags, n_logs = struct.unpack_from("<iiII", body)
+    pos, messages = 16, []
+    for _ in range(n_logs):
+        pos += 4
+        for k in range(2):
+            (size,) = struct.unpack_from("<I", body, pos)
+            text = body[pos + 4:pos + 4 + size].decode()
+            pos += 4 + size
+            if k == 1:
+                messages.append(text)
+    return status, deferred, flags, messages, body[pos:]
+
+
+def test_the_loop_answers_only_answered_calls_and_carries_deferred_failures(tmp_path, monkeypatch):
+    resources = tmp_path / "resources"
+    resources.mkdir()
+    (resources / "tiny_worker_slave.py").write_text(_TINY_SLAVE)
+    (resources / "slavemodule.txt").write_text("tiny_worker_slave")
+    profile_dir = tmp_path / "profiles"
+    profile_dir.mkdir()
+    monkeypatch.setattr(sys, "path", list(sys.path))  # the worker puts resources/ on it
+    host, worker = socket.socketpair()
+    profile = w.RequestProfile(str(profile_dir))
+    loop = threading.Thread(target=w.serve, args=(worker, 0.0, profile), daemon=True)
+    loop.start()
+    try:
+        status, deferred, _, _, payload = _read_reply(host)  # hello
+        assert (status, deferred, payload) == (OK, OK, struct.pack("<I", w.PROTOCOL_VERSION))
+        host.sendall(frame(w.OP_INSTANTIATE, pack_str("tiny") + pack_str("guid") + pack_str(str(resources))
+                           + pack_str("TinySlave") + struct.pack("<II", 0, 0)))
+        assert _read_reply(host)[0] == OK
+        host.sendall(frame(w.OP_SETUP, struct.pack("<IddId", 0, 0.0, 0.0, 0, 0.0)))
+        host.sendall(frame(w.OP_ENTER_INIT))
+        host.sendall(frame(w.OP_EXIT_INIT))
+        assert [_read_reply(host)[0] for _ in range(3)] == [OK, OK, OK]
+        # two pipelined calls, the second refused (output y is not settable): no replies of their own
+        host.sendall(frame(w.OP_SET_REAL | w.OP_DEFERRED, struct.pack("<IId", 1, 0, 3.0)))
+        host.sendall(frame(w.OP_SET_REAL | w.OP_DEFERRED, struct.pack("<IId", 1, 1, 9.0)))
+        host.sendall(frame(w.OP_DO_STEP, struct.pack("<ddI", 0.0, 0.5, 0)))
+        status, deferred, flags, messages, payload = _read_reply(host)
+        assert (status, deferred) == (OK, ERROR)  # the step itself succeeded
+        assert any("fmi2SetReal" in m and "'y'" in m for m in messages), messages
+        assert struct.unpack("<d", payload) == (6.0,)  # y = 2 u, sent with the doStep reply
+        assert flags == 0  # spin_s = 0: the worker does not poll
+        host.sendall(frame(w.OP_DO_STEP, struct.pack("<ddI", 0.5, 0.5, 0)))
+        assert _read_reply(host)[:2] == (OK, OK)  # the deferred failure is reported once
+        host.sendall(frame(w.OP_FREE))
+        assert _read_reply(host)[0] == OK
+        loop.join(5)
+        assert not loop.is_alive()
+    finally:
+        host.close()
+        worker.close()
+    profile.close()
+    (written,) = list(profile_dir.glob("flapcosim-fmu-*.profile"))
+    records = [tuple(int(v) for v in line.split()) for line in written.read_text().splitlines()]
+    steps = [r for r in records if r[0] == w.OP_DO_STEP]
+    assert len(steps) == 2 and all(r[3] == 1234 and r[2] >= r[1] > 0 for r in steps)
+    assert sum(1 for r in records if r[0] == w.OP_SET_REAL | w.OP_DEFERRED) == 2
