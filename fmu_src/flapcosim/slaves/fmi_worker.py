@@ -569,14 +569,11 @@ class RequestReader:
     """
 
     def __init__(self, sock: socket.socket, spin_s: float) -> None:
-        import select
         import time
 
         self.sock, self.spin_s = sock, spin_s
         self.buffer = bytearray()
         self.chunk = bytearray(1 << 16)
-        self.poller = select.poll()
-        self.poller.register(sock.fileno(), select.POLLIN)
         self.clock = time.perf_counter
         self.pause_s = 0.0  # the host's last pause between a reply and its next request
         self.replied = False  # a reply was sent since the last request arrived
@@ -587,11 +584,18 @@ class RequestReader:
 
     def _fill(self) -> bool:
         started = self.clock()
+        n = -1
         if self.replied and self.will_poll():
             deadline = started + self.spin_s
-            while not self.poller.poll(0) and self.clock() < deadline:
-                pass
-        n = self.sock.recv_into(self.chunk)
+            recv_into, chunk, clock = self.sock.recv_into, self.chunk, self.clock
+            while clock() < deadline:
+                try:
+                    n = recv_into(chunk, 0, socket.MSG_DONTWAIT)  # polling and reading in one call
+                    break
+                except BlockingIOError:
+                    pass
+        if n < 0:
+            n = self.sock.recv_into(self.chunk)
         if self.replied:
             self.pause_s, self.replied = self.clock() - started, False
         if n == 0:
