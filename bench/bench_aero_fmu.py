@@ -120,6 +120,39 @@ def c_host_layers(folder: Path, unpacked: Path, md, rows: int, cycles: int, spin
             "cycle": 1e-3 * statistics.median([e - s for s, e in cycles_ns]), "core": 1e-3 * statistics.median(core)}
 
 
+def slave_in_process_layer(unpacked: Path, snap, model, x_trial: np.ndarray, rows: int, repeats: int) -> float:
+    """The slave class's own calls, in this process (what pythonfmu's in-process binary ran):
+    median of (set-state + set_real(12) + do_step + get_real(6)) minus the bare step (us)."""
+    from flapcosim.aerodynamics.solver import step
+    from flapcosim.slaves.flapcosim_aero_fmu import FlapcosimAero
+
+    slave = FlapcosimAero(instance_name="bench", resources=str(unpacked / "resources"))
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.set_real(STATE_VRS, list(state(0)))
+    slave.exit_initialization_mode()
+    for n in range(rows):
+        slave.set_real(STATE_VRS, list(state(n + 1)))
+        assert slave.do_step(n * DT, DT)
+    saved = slave._get_fmu_state()  # noqa: SLF001 - pythonfmu's own hook
+    inputs, t_n = list(x_trial), rows * DT
+    clock = time.perf_counter_ns
+    cycles, bare = [], []
+    for _ in range(repeats // 10 or 1):  # alternate blocks of ten, so drift hits both alike
+        for _ in range(10):
+            t0 = clock()
+            slave._set_fmu_state(saved)  # noqa: SLF001
+            slave.set_real(STATE_VRS, inputs)
+            slave.do_step(t_n, DT)
+            slave.get_real(LOAD_VRS)
+            cycles.append(clock() - t0)
+        for _ in range(10):
+            t0 = clock()
+            step(model, snap, x_trial)
+            bare.append(clock() - t0)
+    return 1e-3 * (statistics.median(cycles) - statistics.median(bare))
+
+
 def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[str, float]:
     from fmpy import extract, instantiate_fmu, read_model_description
 
@@ -236,6 +269,7 @@ def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[
         "transport_min": 1e-3 * min(s_transport),
         "panels": model.panel_count,
         "wake_rings": snap.wake_ring_count,
+        "slave_in_process": slave_in_process_layer(unpacked, snap, model, x_trial, rows, repeats),
         "c_host": c_host_layers(folder, unpacked, md, rows, 3 * repeats, None),
         "c_host_no_polling": c_host_layers(folder, unpacked, md, rows, 3 * repeats, "0"),
     }
@@ -318,6 +352,8 @@ def main() -> int:
                 rows_out.append((label, c["cycle"], f"core step in it {c['core']:.0f} us"))
                 rows_out.append(("  its FMI layer", c["layer"],
                                  f"{c['layer'] / base:.2%} of a step (10th percentile {c['layer_p10']:.0f} us)"))
+            rows_out.append(("for scale: the slave's own calls in this process, minus the bare step",
+                             r["slave_in_process"], f"{r['slave_in_process'] / base:.2%} of a step"))
             rows_out += [
                 ("one round trip to the worker process (getInteger)", r["rtt"], f"{r['rtt'] / base:.3%}"),
                 ("set-state + set(12) + get(6) alone (pipelined: no round trip)", r["wrap"], f"{r['wrap'] / base:.3%}"),
