@@ -278,7 +278,6 @@ static uint64_t spin_budget_ns(uint64_t *worker_awake_ns) {
     return budget;
 }
 
-/* Return once the socket is readable, or once polling gave up (the read then blocks). */
 static inline void cpu_relax(void) {
 #if defined(__x86_64__) || defined(__i386__)
     __builtin_ia32_pause();
@@ -287,6 +286,7 @@ static inline void cpu_relax(void) {
 #endif
 }
 
+/* Return once the socket is readable, or once polling gave up (the read then blocks). */
 static void await_reply(Instance *in, int slot, uint64_t sent_ns) {
     uint64_t awake = 0, budget = spin_budget_ns(&awake);
     if (budget == 0) return;
@@ -381,7 +381,7 @@ static int read_reply(Instance *in, Buf *payload, int timeout_ms) {
     }
     uint32_t len = 0;
     memcpy(&len, first, 4);
-    if (len < 12 || len > MAX_FRAME || got > 4 + (size_t)len) return -1;
+    if (len < 16 || len > MAX_FRAME || got > 4 + (size_t)len) return -1;  /* 16: the fixed fields */
     unsigned char *frame = malloc(len);
     if (!frame) return -1;
     memcpy(frame, first + 4, got - 4);
