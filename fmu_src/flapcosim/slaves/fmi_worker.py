@@ -3,10 +3,11 @@
 Started by fmi2Instantiate as `<resources>/flapcosim_runtime/bin/python3 -m
 flapcosim.slaves.fmi_worker 3`, with the socket to the host on fd 3. It answers each
 request with a status and the slave's log messages, except the pipelined ones (flag
-OP_DEFERRED: set-real, set-state, free-state), whose statuses and messages go with the
-next reply (wire format in the C file). Between requests it polls the socket for a
-short while before it blocks (FLAPCOSIM_FMU_SPIN_US, as in the C library), so that
-a request that follows a reply closely does not pay for waking a sleeping process.
+OP_DEFERRED: set-real, get-, set- and free-state), whose statuses and messages go with
+the next reply (wire format in the C file). After a reply it polls the socket for a
+short while before it blocks, while its host's pauses are that short
+(FLAPCOSIM_FMU_SPIN_US, as in the C library; RequestReader), so that a request that
+follows a reply closely does not pay for waking a sleeping process.
 
 The FMI 2.0 co-simulation semantics live here, the same for every slave:
 - modes: instantiated -> initialization -> step -> terminated; a call that is illegal
