@@ -32,28 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
+from flapcosim.aerodynamics.flat_wing import flat_wing_toml
+
 DT = 1.0e-3
-VEHICLE = """\
-name = "bench wing {nc}x{n_total}"
-[[wing]]
-name = "main"
-chordwise_panels = {nc}
-spanwise_panels = {ns}
-mirror = true
-[[wing.section]]
-leading_edge = [0.0, 0.0, 0.0]
-chord = 0.05
-[[wing.section]]
-leading_edge = [0.0, 0.1, 0.0]
-chord = 0.05
-[wing.kinematics.flap]
-amplitude = 30.0
-frequency = 10.0
-[mass]
-mass = 0.03
-cg = [0.0125, 0.0, 0.0]
-inertia = [[1e-5, 0, 0], [0, 2e-5, 0], [0, 0, 2.5e-5]]
-"""
 STATE_VRS = list(range(12))
 OP_DO_STEP = 20  # the worker's request profile: opcode of fmi2DoStep
 LOAD_VRS = list(range(12, 18))
@@ -68,7 +49,7 @@ def state(n: int, trial: int = 0) -> np.ndarray:
 
 def build(folder: Path, nc: int, ns: int) -> tuple[Path, Path]:
     vehicle = folder / f"bench_{nc}x{2 * ns}.toml"
-    vehicle.write_text(VEHICLE.format(nc=nc, ns=ns, n_total=2 * ns))
+    vehicle.write_text(flat_wing_toml(f"bench wing {nc}x{2 * ns}", chordwise=nc, spanwise=ns))
     out = folder / f"build_{nc}x{2 * ns}"
     subprocess.run([sys.executable, "-m", "flapcosim.slaves.build_aero_fmu", str(out), "--vehicle", str(vehicle),
                     "--dt", repr(DT)], check=True, capture_output=True)

@@ -23,33 +23,12 @@ from fmpy.fmi2 import (
     free,
 )
 
+from flapcosim.aerodynamics.flat_wing import flat_wing_toml
+
 STATE_VRS = list(range(12))
 LOAD_VRS = list(range(12, 18))
 # Oscillating wing on a small rectangular planform: 4 chordwise x 4 span-wise per
 # half = 4x8 panels; cheap, and the flapping makes every step different.
-TEST_VEHICLE = """\
-name = "aero fmu test wing {tag}"
-
-[[wing]]
-name = "main"
-chordwise_panels = {nc}
-spanwise_panels = {ns}
-mirror = true
-[[wing.section]]
-leading_edge = [0.0, 0.0, 0.0]
-chord = 0.05
-[[wing.section]]
-leading_edge = [0.0, 0.1, 0.0]
-chord = 0.05
-[wing.kinematics.flap]
-amplitude = 30.0
-frequency = 10.0
-
-[mass]
-mass = 0.03
-cg = [0.0125, 0.0, 0.0]
-inertia = [[1e-5, 0, 0], [0, 2e-5, 0], [0, 0, 2.5e-5]]
-"""
 DT = 1.0e-3
 
 _BUILT: dict[tuple, Path] = {}
@@ -57,7 +36,7 @@ _BUILT: dict[tuple, Path] = {}
 
 def write_vehicle(folder: Path, tag: str = "a", nc: int = 4, ns: int = 4) -> Path:
     path = folder / f"vehicle_{tag}.toml"
-    path.write_text(TEST_VEHICLE.format(tag=tag, nc=nc, ns=ns))
+    path.write_text(flat_wing_toml(f"aero fmu test wing {tag}", chordwise=nc, spanwise=ns))
     return path
 
 

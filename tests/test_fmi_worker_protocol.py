@@ -82,15 +82,11 @@ def test_spin_setting(value, seconds):
 
 
 # ------------------------------------------------------------------ pipelined state calls
-class _Queue(list):
-    pass
-
-
 class _FakeSlave:
     """Just what Session.handle touches; taking a state fails on request."""
 
     def __init__(self) -> None:
-        self.log_queue = _Queue()
+        self.log_queue: list = []
         self.fail_next_get = False
         self.value = 0
 

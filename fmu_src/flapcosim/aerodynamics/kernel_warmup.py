@@ -16,27 +16,6 @@ from pathlib import Path
 
 import numpy as np
 
-_TINY_WING = """\
-name = "kernel warm-up wing"
-[[wing]]
-name = "w"
-chordwise_panels = 2
-spanwise_panels = 2
-mirror = true
-[[wing.section]]
-leading_edge = [0.0, 0.0, 0.0]
-chord = 0.05
-[[wing.section]]
-leading_edge = [0.0, 0.1, 0.0]
-chord = 0.05
-[wing.kinematics.flap]
-amplitude = 20.0
-frequency = 10.0
-[mass]
-mass = 0.03
-cg = [0.0125, 0.0, 0.0]
-inertia = [[1e-5, 0, 0], [0, 2e-5, 0], [0, 0, 2.5e-5]]
-"""
 _STEPS = 6
 _DT = 1.0e-3
 
@@ -44,12 +23,13 @@ _DT = 1.0e-3
 def compile_all_kernels() -> list[str]:
     """Run the solver through every kernel variant; returns the kernels' names."""
     from flapcosim.aerodynamics import kernels, tree_kernels
+    from flapcosim.aerodynamics.flat_wing import flat_wing_toml
     from flapcosim.aerodynamics.solver import build_aero_model, initial_snapshot, step
     from flapcosim.aerodynamics.vehicle import load_vehicle
 
     with tempfile.TemporaryDirectory(prefix="flapcosim_warmup_") as tmp:
         path = Path(tmp) / "wing.toml"
-        path.write_text(_TINY_WING)
+        path.write_text(flat_wing_toml("kernel warm-up wing", chordwise=2, spanwise=2))
         vehicle = load_vehicle(path)
     threshold = kernels.SERIAL_MAX_PAIRS
     try:
@@ -63,9 +43,8 @@ def compile_all_kernels() -> list[str]:
                 for n in range(_STEPS):
                     x = x.copy()
                     x[0] = 3.0 * (n + 1) * _DT
-                    trial, _ = step(model, snapshot, x)
-                    snapshot, _ = step(model, snapshot, x)  # a rollback trial: the same step again
-                    del trial
+                    step(model, snapshot, x)  # a trial, then the same step again from its snapshot
+                    snapshot, _ = step(model, snapshot, x)
     finally:
         kernels.SERIAL_MAX_PAIRS = threshold
     return sorted(name for module in (kernels, tree_kernels) for name, obj in vars(module).items()

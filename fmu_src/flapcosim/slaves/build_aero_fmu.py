@@ -12,14 +12,13 @@ import argparse
 import json
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
 import tomllib
 from pathlib import Path
 
 from flapcosim.slaves import flapcosim_aero_fmu as slave_module
-from flapcosim.slaves.python_runtime import RUNTIME_DIR
+from flapcosim.slaves.python_runtime import RUNTIME_DIR, run_in_runtime
 
 FMU_NAME = "flapcosim_aero.fmu"
 VEHICLE_DIR = "flapcosim_aero_vehicle"  # resources/<this>/: unlikely to shadow an import
@@ -124,10 +123,8 @@ def compile_kernels_in_runtime(runtime: Path) -> None:
             "from flapcosim.slaves.fmi_worker import configure_numba_cache; "
             "configure_numba_cache(Path(sys.prefix)); "
             "from flapcosim.aerodynamics.kernel_warmup import compile_all_kernels; compile_all_kernels()")
-    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/tmp"), "PYTHONHOME": str(runtime),
-           "LD_LIBRARY_PATH": str(runtime / "lib"), "PYTHONNOUSERSITE": "1", "PYTHONDONTWRITEBYTECODE": "1",
-           "FLAPCOSIM_FMU_CACHE_DIR": os.environ.get("FLAPCOSIM_FMU_CACHE_DIR", str(runtime / "numba_cache"))}
-    result = subprocess.run([str(runtime / "bin" / "python3"), "-c", code], env=env, capture_output=True, text=True)
+    cache = os.environ.get("FLAPCOSIM_FMU_CACHE_DIR", str(runtime / "numba_cache"))
+    result = run_in_runtime(runtime, code, {"FLAPCOSIM_FMU_CACHE_DIR": cache})
     if result.returncode != 0:
         raise RuntimeError(f"compiling the solver kernels in the FMU's runtime failed:\n{result.stderr[-2000:]}")
 

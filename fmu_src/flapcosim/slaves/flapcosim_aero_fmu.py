@@ -175,7 +175,8 @@ class FlapcosimAero(Fmi2Slave):
         self._real = np.zeros(N_REAL)
         self._real[VR_DT] = float(defaults.get("dt", FALLBACK_DT))
         self._circulation_of: Any = None  # the snapshot _real[VR_CIRCULATION] belongs to
-        self._output_index: np.ndarray | None = None  # VRs of fmi_real_output_bytes
+        self._output_vrs: list[int] = []  # the VRs of fmi_real_output_bytes, and their index array
+        self._output_index = np.empty(0, dtype=np.intp)
         self._t_start = 0.0
         self._model: Any = None
         self._identity: dict | None = None  # of _model (flapcosim.state_identity), for saved states
@@ -261,10 +262,10 @@ class FlapcosimAero(Fmi2Slave):
 
     def fmi_real_output_bytes(self, vrs: list[int]) -> bytes:
         """The worker's doStep reply: these Real outputs as little-endian doubles, in one copy."""
-        if self._output_index is None or len(self._output_index) != len(vrs):
-            self._output_index = np.asarray(vrs, dtype=np.intp)
+        if vrs != self._output_vrs:  # the worker asks for the same list every time
             if any(not 0 <= vr < N_REAL or vr == VR_CIRCULATION for vr in vrs):
                 raise ValueError(f"not a cached Real output among value references {vrs}")
+            self._output_vrs, self._output_index = list(vrs), np.asarray(vrs, dtype=np.intp)
         return self._real[self._output_index].astype("<f8", copy=False).tobytes()
 
     def get_real(self, vrs: list[int]) -> list[float]:

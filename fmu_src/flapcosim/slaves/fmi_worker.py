@@ -65,7 +65,6 @@ class SlaveReportedError(FmiCallError):
     """The slave failed the call and logged why itself: fmi2Error, no message of ours."""
 
 
-_ARRAY_LAYOUTS: dict[tuple[str, int], struct.Struct] = {}
 _STEP_ARGS = struct.Struct("<ddI")  # doStep: currentCommunicationPoint, h, noSetFMUStatePriorToCurrentPoint
 
 
@@ -95,13 +94,11 @@ class _Frame:
         return self.take(self.u32()).decode("utf-8", errors="replace")
 
     def array(self, fmt: str, n: int) -> tuple:
-        layout = _ARRAY_LAYOUTS.get((fmt, n))
-        if layout is None:
-            layout = _ARRAY_LAYOUTS[(fmt, n)] = struct.Struct(f"<{n}{fmt}")
-        if n < 0 or self.pos + layout.size > len(self.data):
+        size = n * struct.calcsize(fmt)
+        if self.pos + size > len(self.data):  # checked before a format of n items is built
             raise FmiCallError("malformed request from the FMU library")
-        out = layout.unpack_from(self.data, self.pos)
-        self.pos += layout.size
+        out = struct.unpack_from(f"<{n}{fmt}", self.data, self.pos)  # struct caches the format
+        self.pos += size
         return out
 
 
@@ -189,8 +186,6 @@ class Session:
         self.states: dict[int, tuple[str, float, Any]] = {}
         self.untaken_states: set[int] = set()  # handles whose (pipelined) fmi2GetFMUstate failed
         self.real_vrs: list[int] = []  # Real outputs sent with every doStep reply (not those on request)
-        self.output_layout = struct.Struct("<0d")
-        self.dt: float | None = None  # the slave's step size, known once initialized
         self.settable_before_init: set[int] = set()
         self.settable_after_init: set[int] = set()
         self.pending_logs: list[tuple[int, str, str]] = []
@@ -276,7 +271,6 @@ class Session:
                 flags |= 4  # sent with every doStep reply: fmi2GetReal of outputs needs no round trip
                 self.real_vrs.append(vr)
             table += struct.pack("<IB", vr, flags)
-        self.output_layout = struct.Struct(f"<{len(self.real_vrs)}d")
         return struct.pack("<I", len(table) // 5) + table
 
     # --- lifecycle -------------------------------------------------------------------
@@ -329,7 +323,6 @@ class Session:
             self.init_failed = True
             raise SlaveReportedError("fmi2ExitInitializationMode failed")
         self.mode, self.init_failed = STEP, False
-        self.dt = self.step_size()  # a fixed parameter from here on: states of another dt are refused
         return b""
 
     def terminate(self, f: _Frame) -> bytes:
@@ -342,7 +335,6 @@ class Session:
     def reset(self, f: _Frame) -> bytes:
         self.take_logs()
         self.slave = self.slave_class(**self.kwargs)  # a fresh slave is the instantiated state
-        self.dt = None
         self.mode, self.time, self.start_time, self.stop_time = INSTANTIATED, 0.0, 0.0, None
         self.init_failed = False
         return b""
@@ -424,7 +416,7 @@ class Session:
         t, h, _no_set_prior = _STEP_ARGS.unpack(f.data)
         if self.mode != STEP:
             self.refuse(f"fmi2DoStep is not allowed in {self.mode} mode (allowed in: step)")
-        dt = self.dt if self.dt is not None else self.step_size()
+        dt = self.step_size()
         if not (math.isfinite(h) and h > 0.0):
             self.refuse(f"fmi2DoStep: communication step size {h!r} must be positive and finite")
         if math.isfinite(dt) and abs(h - dt) > _STEP_RTOL * dt:
@@ -444,7 +436,8 @@ class Session:
         packed = getattr(self.slave, "fmi_real_output_bytes", None)
         if callable(packed):
             return packed(self.real_vrs)
-        return self.output_layout.pack(*self.slave.get_real(self.real_vrs))
+        values = self.slave.get_real(self.real_vrs)
+        return struct.pack(f"<{len(values)}d", *values)
 
     # --- states ----------------------------------------------------------------------
     def get_state(self, f: _Frame) -> bytes:

@@ -150,6 +150,15 @@ def _strip(runtime: Path) -> None:
         subprocess.run([strip, "--strip-unneeded", str(path)], check=False, capture_output=True)
 
 
+def run_in_runtime(runtime: Path, code: str, extra_env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    """Run `code` with the runtime's own interpreter, in the environment the FMU library
+    gives its worker (fmi2_process_bridge.c, start_worker): nothing of this process's."""
+    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/tmp"), "PYTHONHOME": str(runtime),
+           "LD_LIBRARY_PATH": str(runtime / "lib"), "PYTHONNOUSERSITE": "1", "PYTHONDONTWRITEBYTECODE": "1",
+           **(extra_env or {})}
+    return subprocess.run([str(runtime / "bin" / "python3"), "-c", code], env=env, capture_output=True, text=True)
+
+
 def runtime_key(distributions: tuple[str, ...]) -> str:
     """A digest of what goes into a runtime: interpreter, distributions, flapcosim's sources."""
     digest = hashlib.sha256()
