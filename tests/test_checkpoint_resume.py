@@ -81,9 +81,13 @@ def physics_rows(out: Path, name: str = "time_history.csv") -> list[list[str]]:
 
 
 def kill_at_random_step(args: list[str], out: Path, n_steps: int, env: dict | None = None) -> int:
-    """Start a run, SIGKILL it once it has written a random number of steps; returns that number."""
+    """Start a run, SIGKILL it once it has written at least a random number of steps.
+
+    Returns the steps its time history holds after it died: the run goes on between the
+    last look and the kill, so that can be more than the number drawn.
+    """
     seed = int.from_bytes(os.urandom(4), "little")
-    kill_after = random.Random(seed).randint(5, n_steps - 3)
+    kill_after = random.Random(seed).randint(5, n_steps - 5)  # steps left for the race below
     # A killed process cannot remove the FMUs it extracted: keep them in the test's folder.
     scratch = out.parent / "killed_tmp"
     scratch.mkdir(exist_ok=True)
@@ -94,11 +98,13 @@ def kill_at_random_step(args: list[str], out: Path, n_steps: int, env: dict | No
     while time.monotonic() < deadline and process.poll() is None:
         if history.is_file() and len(history.read_text().splitlines()) >= kill_after + 2:  # header, t0
             break
-        time.sleep(0.02)
+        time.sleep(0.005)
     assert process.poll() is None, f"the run ended before the kill (seed {seed}): {process.stderr.read().decode()}"
     process.send_signal(signal.SIGKILL)
     process.wait(timeout=60)
-    return kill_after
+    steps_written = len(history.read_text().splitlines()) - 2
+    assert kill_after <= steps_written <= n_steps, f"seed {seed}: {steps_written} steps written"
+    return steps_written
 
 
 def test_in_process_run_killed_at_a_random_step_resumes_bit_identically(tmp_path: Path) -> None:
@@ -110,7 +116,8 @@ def test_in_process_run_killed_at_a_random_step_resumes_bit_identically(tmp_path
         ["run", str(scenario), "--out", str(killed), "--quiet", "--no-plots", "--checkpoint-every", "3", *wake], killed, 20)
     assert not (killed / "summary.json").exists()
     checkpoint_step = read_checkpoint(killed / CHECKPOINT_FILE).step
-    assert 3 <= checkpoint_step <= kill_after + 1 and checkpoint_step % 3 == 0
+    # A checkpoint carries the results' offsets: its step's row was written before it.
+    assert 3 <= checkpoint_step <= kill_after and checkpoint_step % 3 == 0
     assert main(["resume", str(killed), "--quiet", "--no-plots"]) == 0
     assert physics_rows(killed) == physics_rows(reference), f"killed after {kill_after} steps"
     assert physics_rows(killed, "iterations.csv") == physics_rows(reference, "iterations.csv")
