@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 import traceback
 from pathlib import Path
@@ -57,6 +58,7 @@ VR_LOAD = slice(12, 18)
 COEFFICIENT_NAMES = ("CL", "CD", "CY", "Cl", "Cm", "Cn")
 VR_COEFFICIENTS = slice(18, 24)
 VR_CIRCULATION = 24
+_PUBLISHED = slice(VR_LOAD.start, VR_COEFFICIENTS.stop)  # what a step sets: load, coefficients
 VR_REFERENCE = slice(25, 28)
 VR_DT = 28
 N_REAL = 29
@@ -67,6 +69,9 @@ VR_ERROR_FLAG = 31  # Integer `fmu.error`: 1 after a failed exitInitializationMo
 _INIT_OUTPUTS = slice(12, 28)
 
 _STATE_VR_LIST = list(range(12))
+_STATE_VR_TUPLE = tuple(_STATE_VR_LIST)
+_STATE_BYTES = 8 * len(_STATE_VR_LIST)  # VRs 0-11 lead _real
+_LITTLE_ENDIAN = sys.byteorder == "little"  # _real's bytes are the wire's doubles as they are
 _LOAD_VR_LIST = list(range(12, 18))
 
 DEFAULTS_FILE = "flapcosim_aero_defaults.json"
@@ -108,11 +113,14 @@ class AeroFmuState:
     instance's model (`snapshot_for`).
     """
 
-    __slots__ = ("real", "identity", "_snapshot", "_pending")
+    __slots__ = ("real", "real_bytes", "identity", "_snapshot", "_pending")
 
     def __init__(self, real: np.ndarray, snapshot: Any, identity: dict | None,
                  pending: DecodedState | None = None) -> None:
         self.real = real
+        # The bytes of `real` for the restore's one memcpy (None: restored through numpy).
+        self.real_bytes = (memoryview(real).cast("B") if real.dtype == np.float64 and real.flags.c_contiguous
+                           and real.shape == (N_REAL,) else None)
         self.identity = identity
         self._snapshot = snapshot
         self._pending = pending
@@ -173,12 +181,16 @@ class FlapcosimAero(Fmi2Slave):
         defaults = _read_defaults(self.resources)
         self.vehicle_file: str = str(defaults.get("vehicle_file", FALLBACK_VEHICLE))
         self._real = np.zeros(N_REAL)
+        # The trial cycle's copies in and out of _real are memcpys of this view: a numpy
+        # call costs microseconds on the caches that a step has just evicted.
+        self._real_bytes = memoryview(self._real).cast("B")
         self._real[VR_DT] = float(defaults.get("dt", FALLBACK_DT))
         self._circulation_of: Any = None  # the snapshot _real[VR_CIRCULATION] belongs to
-        self._output_vrs: list[int] = []  # the VRs of fmi_real_output_bytes, and their index array
-        self._output_index = np.empty(0, dtype=np.intp)
+        self._output_vrs: list[int] = []  # the VRs of fmi_real_output_bytes, and
+        self._output_runs: list[slice] = []  # the runs of _real_bytes that they are
         self._t_start = 0.0
         self._model: Any = None
+        self._step: Any = None  # solver.step, bound at initialization (the builder needs no solver)
         self._identity: dict | None = None  # of _model (flapcosim.state_identity), for saved states
         self._vehicle: Any = None
         self._snapshot: Any = None
@@ -260,13 +272,24 @@ class FlapcosimAero(Fmi2Slave):
             return
         super().set_real(vrs, values)
 
+    def fmi_set_real_bytes(self, vrs: tuple[int, ...], values: memoryview) -> bool:
+        """The worker's fmi2SetReal of the 12 state inputs: `values` are their little-endian
+        doubles, copied in as they are. False for other VRs (the worker calls set_real)."""
+        if vrs != _STATE_VR_TUPLE or not _LITTLE_ENDIAN:
+            return False
+        self._real_bytes[:_STATE_BYTES] = values
+        return True
+
     def fmi_real_output_bytes(self, vrs: list[int]) -> bytes:
         """The worker's doStep reply: these Real outputs as little-endian doubles, in one copy."""
-        if vrs != self._output_vrs:  # the worker asks for the same list every time
+        if vrs is not self._output_vrs and vrs != self._output_vrs:  # the worker asks for the same list
             if any(not 0 <= vr < N_REAL or vr == VR_CIRCULATION for vr in vrs):
                 raise ValueError(f"not a cached Real output among value references {vrs}")
-            self._output_vrs, self._output_index = list(vrs), np.asarray(vrs, dtype=np.intp)
-        return self._real[self._output_index].astype("<f8", copy=False).tobytes()
+            self._output_vrs, self._output_runs = vrs, _byte_runs(vrs)
+        if not _LITTLE_ENDIAN:
+            return self._real[list(vrs)].astype("<f8").tobytes()
+        view = self._real_bytes
+        return b"".join([view[run] for run in self._output_runs])
 
     def get_real(self, vrs: list[int]) -> list[float]:
         if vrs == _LOAD_VR_LIST:
@@ -294,7 +317,7 @@ class FlapcosimAero(Fmi2Slave):
 
     def fmi_step_size(self) -> float:
         """The fixed communication step size (parameter dt), for the worker's doStep check."""
-        return float(self._real[VR_DT])
+        return self._model.dt if self._snapshot is not None else float(self._real[VR_DT])
 
     # ------------------------------------------------------------ lifecycle
     def setup_experiment(self, start_time: float, stop_time: float | None = None,
@@ -332,7 +355,7 @@ class FlapcosimAero(Fmi2Slave):
     def _initialize(self) -> None:
         # Imported here, not at module level: the builder imports this script and
         # instantiates the class, and neither needs the solver or the JIT.
-        from flapcosim.aerodynamics.solver import build_aero_model, initial_snapshot
+        from flapcosim.aerodynamics.solver import build_aero_model, initial_snapshot, step
         from flapcosim.aerodynamics.vehicle import load_vehicle
         from flapcosim.state_identity import aero_identity
 
@@ -345,7 +368,7 @@ class FlapcosimAero(Fmi2Slave):
         # validates x0 (finite, Euler angles in (-180, 180]); the lazy JIT happens here
         snapshot, load = initial_snapshot(model, self._real[VR_STATE].copy(), self._t_start)
         identity = aero_identity(model)
-        self._vehicle, self._model, self._identity = vehicle, model, identity
+        self._vehicle, self._model, self._identity, self._step = vehicle, model, identity, step
         self._real[VR_REFERENCE] = (vehicle.reference.c_ref, vehicle.reference.s_ref, vehicle.reference.b_ref)
         self._publish(snapshot, load)
         self.log(f"initialized: vehicle {path}, dt = {dt!r} s, t0 = {self._t_start!r} s", Fmi2Status.ok)
@@ -353,16 +376,14 @@ class FlapcosimAero(Fmi2Slave):
     def _publish(self, snapshot: Any, load: Any) -> None:
         """Make `snapshot` current and its load the outputs."""
         self._snapshot = snapshot
-        real = self._real
-        real[12:15] = load.force_earth
-        real[15:18] = load.moment_earth
         coefficients = load.coefficients
-        real[VR_COEFFICIENTS] = [coefficients[name] for name in COEFFICIENT_NAMES]
+        self._real[_PUBLISHED] = [*load.force_earth.tolist(), *load.moment_earth.tolist(),
+                                  *[coefficients[name] for name in COEFFICIENT_NAMES]]
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._snapshot is None:
             return self._fail(self._init_error or "doStep before a successful exitInitializationMode")
-        dt = float(self._real[VR_DT])
+        dt = self._model.dt
         if abs(step_size - dt) > _DT_RTOL * dt:
             return self._fail(f"doStep at t = {current_time!r}: communication step size {step_size!r} s "
                               f"differs from the FMU's fixed dt = {dt!r} s (parameter 'dt')")
@@ -371,12 +392,10 @@ class FlapcosimAero(Fmi2Slave):
             return self._fail(f"doStep at t = {current_time!r}: the FMU state is at t = {t_snapshot!r}; "
                               "restore the snapshot of that time first (fmi2SetFMUstate)")
         try:
-            from flapcosim.aerodynamics.solver import step
-
             # The core validates x_end: non-finite components (ValueError) and Euler
             # angles outside (-180, 180] (OrientationError), naming the ports.
             started = time.perf_counter_ns()
-            snapshot, load = step(self._model, self._snapshot, self._real[VR_STATE].copy())
+            snapshot, load = self._step(self._model, self._snapshot, self._real[VR_STATE].copy())
             self.fmi_profile_compute_ns = time.perf_counter_ns() - started
         except Exception as exc:  # noqa: BLE001 - an exception would be fmi2Fatal
             return self._fail(f"doStep at t = {current_time!r} failed: {_describe(exc)}")
@@ -409,7 +428,10 @@ class FlapcosimAero(Fmi2Slave):
         # The snapshot is immutable, so the reference is safe; the variables are
         # copied out of the saved array, so the saved state can be restored again.
         self._snapshot = snapshot
-        np.copyto(self._real, state.real)
+        if state.real_bytes is not None:
+            self._real_bytes[:] = state.real_bytes
+        else:
+            np.copyto(self._real, state.real)
         self._circulation_of = None
 
     def _checked_snapshot(self, state: Any) -> Any:
@@ -461,6 +483,17 @@ class FlapcosimAero(Fmi2Slave):
         if not extra:
             return AeroFmuState(real, None, None)
         return AeroFmuState(real, None, decoded.identity, pending=decoded)
+
+
+def _byte_runs(vrs: list[int]) -> list[slice]:
+    """The bytes of the doubles _real[vrs], in order, as slices of runs of consecutive VRs."""
+    runs: list[slice] = []
+    for vr in vrs:
+        if runs and runs[-1].stop == 8 * vr:
+            runs[-1] = slice(runs[-1].start, 8 * vr + 8)
+        else:
+            runs.append(slice(8 * vr, 8 * vr + 8))
+    return runs
 
 
 def _describe(exc: BaseException) -> str:

@@ -186,6 +186,10 @@ class Session:
         self.states: dict[int, tuple[str, float, Any]] = {}
         self.untaken_states: set[int] = set()  # handles whose (pipelined) fmi2GetFMUstate failed
         self.real_vrs: list[int] = []  # Real outputs sent with every doStep reply (not those on request)
+        # The slave's optional fast paths (see FlapcosimAero): Real inputs as raw doubles,
+        # the doStep reply's outputs as bytes.
+        self.set_real_bytes: Callable[[tuple, memoryview], bool] | None = None
+        self.real_output_bytes: Callable[[list[int]], bytes] | None = None
         self.settable_before_init: set[int] = set()
         self.settable_after_init: set[int] = set()
         self.pending_logs: list[tuple[int, str, str]] = []
@@ -294,9 +298,14 @@ class Session:
             raise FmiCallError(f"no slave class {model_identifier!r} in {module_name}")
         self.slave_class = (named or candidates)[0]
         self.kwargs = dict(instance_name=name, resources=resources, visible=visible)
-        self.slave = self.slave_class(**self.kwargs)
+        self._bind_slave(self.slave_class(**self.kwargs))
         self.mode, self.time, self.start_time = INSTANTIATED, 0.0, 0.0
         return self._classify_variables()
+
+    def _bind_slave(self, slave: Any) -> None:
+        self.slave = slave
+        hooks = [getattr(slave, name, None) for name in ("fmi_set_real_bytes", "fmi_real_output_bytes")]
+        self.set_real_bytes, self.real_output_bytes = (hook if callable(hook) else None for hook in hooks)
 
     def setup(self, f: _Frame) -> bytes:
         self.require((INSTANTIATED,), "fmi2SetupExperiment")
@@ -334,7 +343,7 @@ class Session:
 
     def reset(self, f: _Frame) -> bytes:
         self.take_logs()
-        self.slave = self.slave_class(**self.kwargs)  # a fresh slave is the instantiated state
+        self._bind_slave(self.slave_class(**self.kwargs))  # a fresh slave is the instantiated state
         self.mode, self.time, self.start_time, self.stop_time = INSTANTIATED, 0.0, 0.0, None
         self.init_failed = False
         return b""
@@ -348,10 +357,15 @@ class Session:
     # --- values ----------------------------------------------------------------------
     def set_real(self, f: _Frame) -> bytes:
         n = f.u32()
-        vrs, values = f.array("I", n), f.array("d", n)
+        vrs = f.array("I", n)
         if self.mode != STEP or not self.settable_after_init.issuperset(vrs):
             self.check_settable(vrs, "Real", "fmi2SetReal")  # the message, or the calls before initialization
-        self.slave.set_real(list(vrs), list(values))
+        elif self.set_real_bytes is not None:
+            raw = f.take(8 * n)
+            if self.set_real_bytes(vrs, memoryview(raw)):
+                return b""  # the slave copied the doubles in as they came (a trial's 12 inputs)
+            f.pos -= 8 * n
+        self.slave.set_real(list(vrs), list(f.array("d", n)))
         return b""
 
     def require_readable(self, call: str) -> None:
@@ -414,9 +428,25 @@ class Session:
         if len(f.data) != _STEP_ARGS.size:
             raise FmiCallError("malformed request from the FMU library")
         t, h, _no_set_prior = _STEP_ARGS.unpack(f.data)
+        dt = self.step_size()
+        # A master's step from the FMU's own time with h = dt exactly passes every check below.
+        if not (self.mode == STEP and h == dt and t == self.time and self.stop_time is None
+                and math.isfinite(t) and h > 0.0):
+            self.check_step(t, h, dt)
+        if not self.slave.do_step(t, h):
+            if self.slave_logged_error():
+                raise SlaveReportedError("fmi2DoStep failed")
+            raise FmiCallError(f"fmi2DoStep at t = {t!r} failed; the FMU state is unchanged")
+        self.time = self.time + dt if math.isfinite(dt) else t + h  # no drift from the host's rounding
+        if self.real_output_bytes is not None:
+            return self.real_output_bytes(self.real_vrs)
+        values = self.slave.get_real(self.real_vrs)
+        return struct.pack(f"<{len(values)}d", *values)
+
+    def check_step(self, t: float, h: float, dt: float) -> None:
+        """Refuses a doStep that is not legal now, saying why."""
         if self.mode != STEP:
             self.refuse(f"fmi2DoStep is not allowed in {self.mode} mode (allowed in: step)")
-        dt = self.step_size()
         if not (math.isfinite(h) and h > 0.0):
             self.refuse(f"fmi2DoStep: communication step size {h!r} must be positive and finite")
         if math.isfinite(dt) and abs(h - dt) > _STEP_RTOL * dt:
@@ -428,16 +458,6 @@ class Session:
         if self.stop_time is not None and t + h > self.stop_time + _TIME_RTOL * h:
             self.refuse(f"fmi2DoStep: a step to t = {t + h!r} goes past the stopTime {self.stop_time!r} "
                         "given to fmi2SetupExperiment")
-        if not self.slave.do_step(t, h):
-            if self.slave_logged_error():
-                raise SlaveReportedError("fmi2DoStep failed")
-            raise FmiCallError(f"fmi2DoStep at t = {t!r} failed; the FMU state is unchanged")
-        self.time = self.time + dt if math.isfinite(dt) else t + h  # no drift from the host's rounding
-        packed = getattr(self.slave, "fmi_real_output_bytes", None)
-        if callable(packed):
-            return packed(self.real_vrs)
-        values = self.slave.get_real(self.real_vrs)
-        return struct.pack(f"<{len(values)}d", *values)
 
     # --- states ----------------------------------------------------------------------
     def get_state(self, f: _Frame) -> bytes:
@@ -682,9 +702,9 @@ class RequestProfile:
         self.clock = time.perf_counter_ns
         self.records: list[tuple[int, int, int, int]] = []
 
-    def record(self, op: int, started_ns: int, slave: Any) -> None:
+    def record(self, op: int, started_ns: int, answered_ns: int, slave: Any) -> None:
         compute = getattr(slave, "fmi_profile_compute_ns", 0) if slave is not None else 0
-        self.records.append((op, started_ns, self.clock(), compute or 0))
+        self.records.append((op, started_ns, answered_ns, compute or 0))
         if compute:
             slave.fmi_profile_compute_ns = 0
         if len(self.records) >= self._KEEP:
@@ -720,16 +740,17 @@ def serve(sock: socket.socket, spin_s: float = 0.0, profile: RequestProfile | No
         if op & OP_DEFERRED:
             deferred = max(deferred, status)  # its messages stay queued for the next reply
             if profile is not None:
-                profile.record(op, started, session.slave)
+                profile.record(op, started, profile.clock(), session.slave)
             continue
         logs, _ = session.take_logs()
-        if not session.logging_on:
+        if logs and not session.logging_on:
             logs = [entry for entry in logs if entry[0] != OK]
-        if profile is not None:
-            profile.record(op, started, session.slave)
+        answered = profile.clock() if profile is not None else 0
         _reply(sock, status, deferred, logs, payload, REPLY_WORKER_POLLS if requests.will_poll() else 0)
         requests.replied = True
         deferred = OK
+        if profile is not None:  # after the reply: the host need not wait for it
+            profile.record(op, started, answered, session.slave)
 
 
 def main(argv: list[str]) -> int:
