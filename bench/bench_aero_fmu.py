@@ -1,6 +1,6 @@
 """Benchmark: the aero FMU's FMI layer against the same step called in process.
 
-    python bench/bench_aero_fmu.py [--rows 100] [--repeats 60]
+    python bench/bench_aero_fmu.py [--rows 100] [--repeats 60] [--c-runs 3]
 
 For 4x8 and 8x16 panels (flat rectangular flapping wing, mirrored halves) with a
 wake of `--rows` rows, prints per doStep:
@@ -10,8 +10,9 @@ wake of `--rows` rows, prints per doStep:
 - the FMI layer of that cycle, exactly: the cycle minus the core step the FMU's
   worker timed inside the same doStep (FLAPCOSIM_FMU_PROFILE), as a share of the
   in-process step (the issue's target: within 2% at 8x16). Measured from fmpy and
-  from a plain C host (bench/c_hosts/fmi2_trial_cycle.c; needs gcc), the C host
-  with the library's polling on and off (FLAPCOSIM_FMU_SPIN_US=0);
+  from a plain C host (bench/c_hosts/fmi2_trial_cycle.c; needs gcc): the library as
+  built, without its reply mirror (FLAPCOSIM_FMU_MIRROR=0) and without polling
+  (FLAPCOSIM_FMU_SPIN_US=0), each in `--c-runs` processes taken in turn;
 - a trial step from a snapshot whose transport is cached vs one that must compute it.
 The direct ratio of two medians (FMU cycle / in-process step) is printed too, but the
 core step itself varies by a few % from run to run on a shared machine, which is
@@ -78,7 +79,16 @@ def layers_us(cycles_ns: list[tuple[int, int]], core_ns: list[int]) -> list[floa
     return [1e-3 * (end - start - core) for (start, end), core in zip(cycles_ns, core_ns, strict=True)]
 
 
-def c_host_layers(folder: Path, unpacked: Path, md, rows: int, cycles: int, spin: str | None) -> dict[str, float] | None:
+# The C host's runs: the library as built, and with one of its transport features off.
+C_HOST_VARIANTS = (
+    ("c_host", {}, "trial cycle from a plain C host"),
+    ("c_host_no_mirror", {"FLAPCOSIM_FMU_MIRROR": "0"}, "the same, FLAPCOSIM_FMU_MIRROR=0 (replies on the socket only)"),
+    ("c_host_no_polling", {"FLAPCOSIM_FMU_SPIN_US": "0"}, "the same, FLAPCOSIM_FMU_SPIN_US=0 (no polling)"),
+)
+
+
+def c_host_layers(folder: Path, unpacked: Path, md, rows: int, cycles: int, settings: dict[str, str],
+                  tag: str) -> dict[str, float] | None:
     """The trial cycle from a plain C host (bench/c_hosts/fmi2_trial_cycle.c): median layer and cycle (us)."""
     compiler = os.environ.get("CC", "gcc")
     if shutil.which(compiler) is None:
@@ -87,11 +97,10 @@ def c_host_layers(folder: Path, unpacked: Path, md, rows: int, cycles: int, spin
     if not exe.exists():
         subprocess.run([compiler, "-O2", "-o", str(exe), str(Path(__file__).parent / "c_hosts" / "fmi2_trial_cycle.c"),
                         "-ldl"], check=True)
-    profile = folder / f"profile_c_{spin or 'default'}.txt"
+    profile = folder / f"profile_{tag}.txt"
     profile.unlink(missing_ok=True)
-    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/tmp"), "FLAPCOSIM_FMU_PROFILE": str(profile)}
-    if spin is not None:
-        env["FLAPCOSIM_FMU_SPIN_US"] = spin
+    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/tmp"), "FLAPCOSIM_FMU_PROFILE": str(profile),
+           **settings}
     out = subprocess.run([str(exe), str(unpacked), md.coSimulation.modelIdentifier, md.guid, repr(DT), str(rows),
                           str(cycles)], env=env, capture_output=True, text=True, check=True).stdout
     cycles_ns = [tuple(int(v) for v in line.split()) for line in out.splitlines()]
@@ -99,6 +108,16 @@ def c_host_layers(folder: Path, unpacked: Path, md, rows: int, cycles: int, spin
     layer = layers_us(cycles_ns, core)
     return {"layer": statistics.median(layer), "layer_p10": sorted(layer)[len(layer) // 10],
             "cycle": 1e-3 * statistics.median([e - s for s, e in cycles_ns]), "core": 1e-3 * statistics.median(core)}
+
+
+def c_host_rounds(folder: Path, unpacked: Path, md, rows: int, cycles: int, rounds: int) -> dict[str, list]:
+    """Each C host variant once per round, in turn (drift hits all alike): per variant, a
+    list of c_host_layers results (None without a C compiler)."""
+    runs: dict[str, list] = {key: [] for key, _, _ in C_HOST_VARIANTS}
+    for _ in range(rounds):
+        for key, settings, _ in C_HOST_VARIANTS:
+            runs[key].append(c_host_layers(folder, unpacked, md, rows, cycles, settings, key))
+    return runs
 
 
 def slave_in_process_layer(unpacked: Path, snap, model, x_trial: np.ndarray, rows: int, repeats: int) -> float:
@@ -134,7 +153,7 @@ def slave_in_process_layer(unpacked: Path, snap, model, x_trial: np.ndarray, row
     return 1e-3 * (statistics.median(cycles) - statistics.median(bare))
 
 
-def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[str, float]:
+def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int, c_runs: int) -> dict:
     from fmpy import extract, instantiate_fmu, read_model_description
 
     from flapcosim.aerodynamics.solver import build_aero_model, induced_transport, initial_snapshot, step
@@ -251,8 +270,7 @@ def bench_case(folder: Path, nc: int, ns: int, rows: int, repeats: int) -> dict[
         "panels": model.panel_count,
         "wake_rings": snap.wake_ring_count,
         "slave_in_process": slave_in_process_layer(unpacked, snap, model, x_trial, rows, repeats),
-        "c_host": c_host_layers(folder, unpacked, md, rows, 3 * repeats, None),
-        "c_host_no_polling": c_host_layers(folder, unpacked, md, rows, 3 * repeats, "0"),
+        **c_host_rounds(folder, unpacked, md, rows, 3 * repeats, c_runs),
     }
 
 
@@ -302,6 +320,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rows", type=int, default=100)
     parser.add_argument("--repeats", type=int, default=60)
+    parser.add_argument("--c-runs", type=int, default=3, help="C host processes per variant (each 3x repeats cycles)")
     args = parser.parse_args()
     import numba
 
@@ -309,7 +328,7 @@ def main() -> int:
           f"{os.cpu_count()} CPUs, numba {numba.get_num_threads()} threads")
     with tempfile.TemporaryDirectory(prefix="bench_aero_fmu_") as tmp:
         for nc, ns in ((4, 4), (8, 8)):
-            r = bench_case(Path(tmp), nc, ns, args.rows, args.repeats)
+            r = bench_case(Path(tmp), nc, ns, args.rows, args.repeats, args.c_runs)
             base = r["inproc"]
             print(f"\n{nc}x{2 * ns} panels ({r['panels']} rings), wake {r['wake_rings']} rings "
                   "(median us; ratio to the in-process step)")
@@ -324,15 +343,17 @@ def main() -> int:
                 ("  its FMI layer (TARGET: within 2% of the in-process step)", r["blocked_layer"],
                  f"{r['blocked_layer'] / base:.2%} of a step (10th percentile {r['blocked_layer_p10']:.0f} us)"),
             ]
-            for key, label in (("c_host", "trial cycle from a plain C host"),
-                               ("c_host_no_polling", "the same, FLAPCOSIM_FMU_SPIN_US=0 (no polling)")):
-                c = r[key]
-                if c is None:
+            for key, _, label in C_HOST_VARIANTS:
+                runs = [c for c in r[key] if c is not None]
+                if not runs:
                     rows_out.append((f"{label}: no C compiler", float("nan"), ""))
                     continue
-                rows_out.append((label, c["cycle"], f"core step in it {c['core']:.0f} us"))
-                rows_out.append(("  its FMI layer", c["layer"],
-                                 f"{c['layer'] / base:.2%} of a step (10th percentile {c['layer_p10']:.0f} us)"))
+                layers = sorted(c["layer"] for c in runs)
+                rows_out.append((f"{label} ({len(runs)} runs, median)", statistics.median(c["cycle"] for c in runs),
+                                 f"core step in it {statistics.median(c['core'] for c in runs):.0f} us"))
+                rows_out.append(("  its FMI layer (median of the runs' medians)", statistics.median(layers),
+                                 f"{statistics.median(layers) / base:.2%} of a step (runs {layers[0]:.0f}-{layers[-1]:.0f} us, "
+                                 f"{layers[0] / base:.2%}-{layers[-1] / base:.2%})"))
             rows_out.append(("for scale: the slave's own calls in this process, minus the bare step",
                              r["slave_in_process"], f"{r['slave_in_process'] / base:.2%} of a step"))
             rows_out += [

@@ -160,9 +160,11 @@ np.save({out!r}, np.array(loads))
 """
 
 
-def test_no_polling_and_the_request_profile_change_nothing_but_time(aero_fmu, tmp_path):
-    """FLAPCOSIM_FMU_SPIN_US=0 (always block) gives the same loads, bit for bit, and
-    FLAPCOSIM_FMU_PROFILE=DIR writes one line per request with the core step's time."""
+@pytest.mark.parametrize("transport", [{"FLAPCOSIM_FMU_SPIN_US": "0"}, {"FLAPCOSIM_FMU_MIRROR": "0"}])
+def test_the_transport_settings_and_the_request_profile_change_nothing_but_time(aero_fmu, tmp_path, transport):
+    """FLAPCOSIM_FMU_SPIN_US=0 (always block) and FLAPCOSIM_FMU_MIRROR=0 (replies on the
+    socket only) give the same loads, bit for bit, and FLAPCOSIM_FMU_PROFILE=DIR writes
+    one line per request with the core step's time."""
     fmu, vehicle = aero_fmu
     steps = 6
     _, _, ref = in_process_run(vehicle, steps)
@@ -170,7 +172,7 @@ def test_no_polling_and_the_request_profile_change_nothing_but_time(aero_fmu, tm
     profiles.mkdir()
     out = tmp_path / "loads.npy"
     code = _PROFILED_RUN.format(tests=str(Path(__file__).parent), fmu=str(fmu), steps=steps, out=str(out))
-    env = dict(os.environ, FLAPCOSIM_FMU_SPIN_US="0", FLAPCOSIM_FMU_PROFILE=str(profiles))
+    env = dict(os.environ, FLAPCOSIM_FMU_PROFILE=str(profiles), **transport)
     result = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
     assert np.array_equal(np.load(out), ref)

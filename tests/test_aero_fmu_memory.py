@@ -39,6 +39,7 @@ def test_state_cycles_do_not_grow_memory(tmp_path_factory):
                 slave.freeFMUstate(state)
             else:
                 kept.append(state)
+        slave.getReal([12])  # an answered call: the library sends what it still holds back
         return kept
 
     # The slave runs in the FMU's worker process, a child of this one.

@@ -17,7 +17,7 @@ import pytest
 
 from flapcosim.slaves import fmi_worker as w
 
-OK, ERROR = w.OK, w.ERROR
+OK, WARNING, ERROR = w.OK, w.WARNING, w.ERROR
 
 
 def frame(op: int, body: bytes = b"") -> bytes:
@@ -160,7 +160,7 @@ _TINY_SLAVE = textwrap.dedent('''
 ''')
 
 
-def _read_reply(sock: socket.socket) -> tuple[int, int, int, list[str], bytes]:
+def _read_reply(sock: socket.socket, seqs: list[int] | None = None) -> tuple[int, int, int, list[str], bytes]:
     def exact(n: int) -> bytes:
         data = b""
         while len(data) < n:
@@ -171,8 +171,10 @@ def _read_reply(sock: socket.socket) -> tuple[int, int, int, list[str], bytes]:
 
     (length,) = struct.unpack("<I", exact(4))
     body = exact(length)
-    status, deferred, flags, n_logs = struct.unpack_from("<iiII", body)
-    pos, messages = 16, []
+    seq, status, deferred, flags, n_logs = struct.unpack_from("<IiiII", body)
+    if seqs is not None:
+        seqs.append(seq)
+    pos, messages = 20, []
     for _ in range(n_logs):
         pos += 4
         for k in range(2):
@@ -196,31 +198,33 @@ def test_the_loop_answers_only_answered_calls_and_carries_deferred_failures(tmp_
     profile = w.RequestProfile(str(profile_dir))
     loop = threading.Thread(target=w.serve, args=(worker, 0.0, profile), daemon=True)
     loop.start()
+    seqs: list[int] = []
     try:
-        status, deferred, _, _, payload = _read_reply(host)  # hello
+        status, deferred, _, _, payload = _read_reply(host, seqs)  # hello
         assert (status, deferred, payload) == (OK, OK, struct.pack("<I", w.PROTOCOL_VERSION))
         host.sendall(frame(w.OP_INSTANTIATE, pack_str("tiny") + pack_str("guid") + pack_str(str(resources))
                            + pack_str("TinySlave") + struct.pack("<II", 0, 0)))
-        assert _read_reply(host)[0] == OK
+        assert _read_reply(host, seqs)[0] == OK
         host.sendall(frame(w.OP_SETUP, struct.pack("<IddId", 0, 0.0, 0.0, 0, 0.0)))
         host.sendall(frame(w.OP_ENTER_INIT))
         host.sendall(frame(w.OP_EXIT_INIT))
-        assert [_read_reply(host)[0] for _ in range(3)] == [OK, OK, OK]
+        assert [_read_reply(host, seqs)[0] for _ in range(3)] == [OK, OK, OK]
         # two pipelined calls, the second refused (output y is not settable): no replies of their own
         host.sendall(frame(w.OP_SET_REAL | w.OP_DEFERRED, struct.pack("<IId", 1, 0, 3.0)))
         host.sendall(frame(w.OP_SET_REAL | w.OP_DEFERRED, struct.pack("<IId", 1, 1, 9.0)))
         host.sendall(frame(w.OP_DO_STEP, struct.pack("<ddI", 0.0, 0.5, 0)))
-        status, deferred, flags, messages, payload = _read_reply(host)
+        status, deferred, flags, messages, payload = _read_reply(host, seqs)
         assert (status, deferred) == (OK, ERROR)  # the step itself succeeded
         assert any("fmi2SetReal" in m and "'y'" in m for m in messages), messages
         assert struct.unpack("<d", payload) == (6.0,)  # y = 2 u, sent with the doStep reply
         assert flags == 0  # spin_s = 0: the worker does not poll
         host.sendall(frame(w.OP_DO_STEP, struct.pack("<ddI", 0.5, 0.5, 0)))
-        assert _read_reply(host)[:2] == (OK, OK)  # the deferred failure is reported once
+        assert _read_reply(host, seqs)[:2] == (OK, OK)  # the deferred failure is reported once
         host.sendall(frame(w.OP_FREE))
-        assert _read_reply(host)[0] == OK
+        assert _read_reply(host, seqs)[0] == OK
         loop.join(5)
         assert not loop.is_alive()
+        assert seqs == list(range(len(seqs)))  # numbered from the hello on, none left out
     finally:
         host.close()
         worker.close()
@@ -230,3 +234,129 @@ def test_the_loop_answers_only_answered_calls_and_carries_deferred_failures(tmp_
     steps = [r for r in records if r[0] == w.OP_DO_STEP]
     assert len(steps) == 2 and all(r[3] == 1234 and r[2] >= r[1] > 0 for r in steps)
     assert sum(1 for r in records if r[0] == w.OP_SET_REAL | w.OP_DEFERRED) == 2
+
+
+class _FakeMirror(bytearray):
+    """The C library's reply mirror as the worker sees it (a writable buffer)."""
+
+    # 8-byte words: the worker's seq 0, the library's acknowledgement 8 and polling 9
+    def __init__(self, size: int = 4096) -> None:
+        super().__init__(size)
+
+    def word(self, index: int) -> int:
+        return struct.unpack_from("<Q", self, 8 * index)[0]
+
+    def set_word(self, index: int, value: int) -> None:
+        struct.pack_into("<Q", self, 8 * index, value)
+
+    def frame(self) -> bytes:
+        (length,) = struct.unpack_from("<I", self, 128)
+        return bytes(self[128:132 + length])
+
+
+def _socket_frames(sock: socket.socket) -> bytes:
+    sock.setblocking(False)
+    data = b""
+    try:
+        while chunk := sock.recv(65536):
+            data += chunk
+    except BlockingIOError:
+        pass
+    return data
+
+
+def test_replier_mirrors_each_reply_and_sends_it_on_the_socket_unless_a_polling_library_took_it():
+    host, worker = socket.socketpair()
+    mirror = _FakeMirror()
+    replies = w.Replier(worker, mirror)
+    try:
+        # the library is not polling (asleep in poll(), or it reads the socket): both channels
+        replies.send(OK, OK, [], b"hello", mirrored=False)  # never mirrored: seq 0 on the socket only
+        assert mirror.word(0) == 0 and _socket_frames(host) == struct.pack("<IIiiII", 25, 0, 0, 0, 0, 0) + b"hello"
+        replies.send(OK, ERROR, [], struct.pack("<d", 2.5), flags=1)
+        on_socket = _socket_frames(host)
+        assert on_socket == mirror.frame() == struct.pack("<IIiiII", 28, 1, OK, ERROR, 1, 0) + struct.pack("<d", 2.5)
+        assert mirror.word(0) == 1  # published after the frame
+        # a polling library that acknowledges: the mirror alone (the acknowledgement is
+        # set beforehand: a thread of this process could not run while the Replier waits)
+        mirror.set_word(9, 1)
+        mirror.set_word(8, 2)
+        replies.send(WARNING, OK, [(WARNING, "logStatusWarning", "careful")], b"xy")
+        assert _socket_frames(host) == b""
+        frame = mirror.frame()
+        assert struct.unpack_from("<IIiiII", frame)[1:] == (2, WARNING, OK, 0, 1) and frame.endswith(b"careful" + b"xy")
+        # polling, but no acknowledgement within the wait: the socket as well
+        replies.send(OK, OK, [], b"")
+        assert mirror.word(0) == 3 and _socket_frames(host) == mirror.frame()
+        # too large for the mirror: the socket alone, the mirror's seq unchanged
+        replies.send(OK, OK, [], bytes(5000))
+        assert mirror.word(0) == 3 and len(_socket_frames(host)) == 24 + 5000
+    finally:
+        host.close()
+        worker.close()
+
+
+def _serve_tiny(tmp_path, monkeypatch) -> tuple[socket.socket, socket.socket, threading.Thread, list]:
+    resources = tmp_path / "resources"
+    resources.mkdir()
+    (resources / "tiny_worker_slave.py").write_text(_TINY_SLAVE)
+    (resources / "slavemodule.txt").write_text("tiny_worker_slave")
+    monkeypatch.setattr(sys, "path", list(sys.path))  # the worker puts resources/ on it
+    host, worker = socket.socketpair()
+    ended: list[BaseException] = []
+
+    def serve() -> None:
+        try:
+            w.serve(worker, 0.0)
+        except ConnectionResetError as exc:  # what main() turns into the worker's exit
+            ended.append(exc)
+
+    loop = threading.Thread(target=serve, daemon=True)
+    loop.start()
+    loop.ended = ended  # type: ignore[attr-defined]
+    seqs: list[int] = []
+    _read_reply(host, seqs)  # hello
+    host.sendall(frame(w.OP_INSTANTIATE, pack_str("tiny") + pack_str("guid") + pack_str(str(resources))
+                       + pack_str("TinySlave") + struct.pack("<II", 0, 0)))
+    host.sendall(frame(w.OP_SETUP, struct.pack("<IddId", 0, 0.0, 0.0, 0, 0.0)))
+    host.sendall(frame(w.OP_ENTER_INIT))
+    host.sendall(frame(w.OP_EXIT_INIT))
+    assert [_read_reply(host, seqs)[0] for _ in range(4)] == [OK] * 4
+    return host, worker, loop, seqs
+
+
+def test_a_batch_runs_its_pipelined_requests_in_order_and_its_failures_go_with_the_next_reply(tmp_path, monkeypatch):
+    host, worker, loop, seqs = _serve_tiny(tmp_path, monkeypatch)
+    try:
+        batch = (frame(w.OP_SET_REAL | w.OP_DEFERRED, struct.pack("<IId", 1, 0, 3.0))
+                 + frame(w.OP_SET_REAL | w.OP_DEFERRED, struct.pack("<IId", 1, 1, 9.0))  # y: refused
+                 + frame(w.OP_SET_REAL | w.OP_DEFERRED, struct.pack("<IId", 1, 0, 4.0)))
+        host.sendall(frame(w.OP_BATCH | w.OP_DEFERRED, batch) + frame(w.OP_DO_STEP, struct.pack("<ddI", 0.0, 0.5, 0)))
+        status, deferred, _, messages, payload = _read_reply(host, seqs)
+        assert (status, deferred) == (OK, ERROR) and any("'y'" in m for m in messages), messages
+        assert struct.unpack("<d", payload) == (8.0,)  # the last value set wins: run in order
+        host.sendall(frame(w.OP_DO_STEP, struct.pack("<ddI", 0.5, 0.5, 0)))
+        assert _read_reply(host, seqs)[:2] == (OK, OK)
+        host.sendall(frame(w.OP_FREE))
+        assert _read_reply(host, seqs)[0] == OK
+        loop.join(5)
+        assert not loop.is_alive() and seqs == list(range(len(seqs)))
+    finally:
+        host.close()
+        worker.close()
+
+
+@pytest.mark.parametrize("batch", [
+    frame(w.OP_SET_REAL, struct.pack("<IId", 1, 0, 3.0)),  # an answered request cannot be batched
+    frame(w.OP_SET_REAL | w.OP_DEFERRED, struct.pack("<IId", 1, 0, 3.0))[:-3],  # cut short
+    struct.pack("<II", 2, w.OP_SET_REAL | w.OP_DEFERRED),  # a frame shorter than its header
+])
+def test_a_malformed_batch_ends_the_worker(tmp_path, monkeypatch, batch):
+    host, worker, loop, _ = _serve_tiny(tmp_path, monkeypatch)
+    try:
+        host.sendall(frame(w.OP_BATCH | w.OP_DEFERRED, batch))
+        loop.join(5)
+        assert not loop.is_alive() and "malformed batch" in str(loop.ended[0])  # the library: fmi2Fatal
+    finally:
+        host.close()
+        worker.close()

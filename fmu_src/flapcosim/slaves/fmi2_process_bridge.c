@@ -15,11 +15,18 @@
  *
  * Wire format (both directions little-endian, one stream socket):
  *   request  = u32 body_length, u32 opcode (| OP_DEFERRED), body
- *   reply    = u32 body_length, i32 status, i32 deferred_status, u32 flags, u32 log_count,
- *              log_count x (i32 status, str category, str message), payload
+ *   reply    = u32 body_length, u32 seq, i32 status, i32 deferred_status, u32 flags,
+ *              u32 log_count, log_count x (i32 status, str category, str message), payload
  *   str      = u32 length, bytes (no terminator)
+ * seq numbers the worker's replies (0: its hello). A reply may also come through the
+ * reply mirror, a page of memory shared with the worker (x86-64; see the section
+ * "the reply mirror"): a polling library then sees it without a system call on either
+ * side. A reply the library took from the mirror may still arrive on the socket later;
+ * the library drops every frame whose seq it has had.
  * fmi2SetReal and fmi2Get/Set/FreeFMUstate are pipelined: sent with
- * OP_DEFERRED, they get no reply of their own. The reply to the next call that needs an
+ * OP_DEFERRED, they get no reply of their own; they wait in the library and go with the
+ * next call that needs an answer, packed in one OP_BATCH | OP_DEFERRED request whose
+ * body is their frames. The reply to the next call that needs an
  * answer carries their worst status (deferred_status) and their log messages, so a
  * deferred call's failure is reported by that next call (fmi2Error, with the deferred
  * call's message). Only the library sends unasked, so the two sides never both block
@@ -41,7 +48,9 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
 #include <sys/socket.h>
+#include <sys/syscall.h>
 #include <sys/stat.h>
 #include <sys/types.h>
 #include <sys/wait.h>
@@ -63,9 +72,10 @@ enum {
     OP_SET_BOOLEAN = 14, OP_GET_BOOLEAN = 15, OP_SET_STRING = 16, OP_GET_STRING = 17,
     OP_DO_STEP = 20, OP_GET_STATUS = 21,
     OP_GET_STATE = 30, OP_SET_STATE = 31, OP_FREE_STATE = 32, OP_SERIALIZE = 33, OP_DESERIALIZE = 34,
+    OP_BATCH = 40,
 };
 #define OP_DEFERRED 0x80000000u
-#define PROTOCOL_VERSION 2u
+#define PROTOCOL_VERSION 3u
 #define RUNTIME_DIR "flapcosim_runtime"
 #define WORKER_MODULE "flapcosim.slaves.fmi_worker"
 #define HELLO_TIMEOUT_MS 300000
@@ -157,6 +167,10 @@ typedef struct Instance {
     uint64_t took_ns[2][4];    /* how long the last 4 doSteps (0) / other answered calls (1) took */
     unsigned took_next[2];
     uint64_t last_reply_ns;    /* when the last reply arrived (CLOCK_MONOTONIC) */
+    uint32_t reply_seq;        /* seq of the last reply taken (from the socket or the mirror) */
+    Buf rx;                    /* bytes read from the socket, not yet taken as a reply */
+    Buf outbox;                /* pipelined requests not sent yet (flush_outbox) */
+    struct ReplyMirror *mirror; /* the page shared with the worker, or NULL */
     int worker_polls;          /* the last reply said: the worker polls for the next request */
     unsigned char *serial;     /* bytes of the last serialized state */
     size_t serial_len;
@@ -220,22 +234,109 @@ static int write_all(int fd, const void *data, size_t n) {
     }
     return 0;
 }
-/* Read exactly n bytes; timeout_ms < 0 waits for ever. 0 ok, -1 error/EOF, -2 timeout. */
-static int read_all(int fd, void *data, size_t n, int timeout_ms) {
-    unsigned char *p = data;
-    while (n > 0) {
-        if (timeout_ms >= 0) {
-            struct pollfd pfd = { fd, POLLIN, 0 };
+
+/* ------------------------------------------------------------ the reply mirror */
+/* A page shared with the worker, into which it writes each reply (when it fits) before
+   it publishes the reply's seq. A library that polls for a reply watches that word: no
+   system call on either side, where a send and a receive on this virtual machine cost
+   10-15 us with the caches that a step has just evicted. The worker sends the reply on
+   the socket as well unless the library, while polling, acknowledged it within a few
+   microseconds, so a library that sleeps in poll() is woken as before. x86-64 only: the
+   worker (Python, which has no fences) relies on stores reaching other CPUs in program
+   order, the frame before its seq. FLAPCOSIM_FMU_MIRROR=0 turns it off. */
+#define MIRROR_SIZE 65536u
+typedef struct ReplyMirror {
+    uint64_t reply_seq;    /* worker: seq of the reply in frame[], written after the frame */
+    uint64_t pad0[7];      /* the two sides' words on separate cache lines */
+    uint64_t host_ack;     /* library: seq of the last reply it took from here */
+    uint64_t host_polls;   /* library: 1 while it polls for a reply */
+    uint64_t pad1[6];
+    unsigned char frame[MIRROR_SIZE - 128]; /* u32 body_length, body (the wire's reply) */
+} ReplyMirror;
+
+/* A new shared page (its descriptor, close-on-exec, >= 10), or -1 where there is none. */
+static int mirror_create(ReplyMirror **out) {
+    *out = NULL;
+#if defined(__x86_64__) && defined(SYS_memfd_create)
+    const char *off = getenv("FLAPCOSIM_FMU_MIRROR");
+    if (off && strcmp(off, "0") == 0) return -1;
+    int fd = (int)syscall(SYS_memfd_create, "flapcosim-fmu-reply-mirror", 1u /* MFD_CLOEXEC */);
+    if (fd < 0) return -1;
+    int high = fcntl(fd, F_DUPFD_CLOEXEC, 10);  /* clear of the worker's 0-4 in spawn's dup2s */
+    close(fd);
+    if (high < 0) return -1;
+    if (ftruncate(high, MIRROR_SIZE) != 0) { close(high); return -1; }
+    void *p = mmap(NULL, MIRROR_SIZE, PROT_READ | PROT_WRITE, MAP_SHARED, high, 0);
+    if (p == MAP_FAILED) { close(high); return -1; }
+    *out = p;
+    return high;
+#else
+    return -1;
+#endif
+}
+
+static int mirror_has(const Instance *in, uint32_t seq) {
+    return in->mirror && (uint32_t)__atomic_load_n(&in->mirror->reply_seq, __ATOMIC_ACQUIRE) == seq;
+}
+
+/* ------------------------------------------------------- replies from the socket */
+static void rx_consume(Instance *in, size_t n) {
+    memmove(in->rx.data, in->rx.data + n, in->rx.len - n);
+    in->rx.len -= n;
+}
+
+/* Bytes from the socket into in->rx, room for at least `want`. nonblock: only what is
+   there. 1: bytes came; 0: none there (nonblock); -1: EOF or error; -2: timeout. */
+static int rx_read(Instance *in, size_t want, int timeout_ms, int nonblock) {
+    buf_reserve(&in->rx, want > 4096 ? want : 4096);
+    if (in->rx.failed) return -1;
+    for (;;) {
+        if (!nonblock && timeout_ms >= 0) {
+            struct pollfd pfd = { in->sock, POLLIN, 0 };
             int r = poll(&pfd, 1, timeout_ms);
-            if (r < 0) { if (errno == EINTR) continue; return -1; }
+            if (r < 0 && errno == EINTR) continue;
+            if (r < 0) return -1;
             if (r == 0) return -2;
         }
-        ssize_t k = recv(fd, p, n, 0);
-        if (k < 0) { if (errno == EINTR) continue; return -1; }
-        if (k == 0) return -1;
-        p += k; n -= (size_t)k;
+        ssize_t k = recv(in->sock, in->rx.data + in->rx.len, in->rx.cap - in->rx.len, nonblock ? MSG_DONTWAIT : 0);
+        if (k < 0 && errno == EINTR) continue;
+        if (k < 0 && nonblock && (errno == EAGAIN || errno == EWOULDBLOCK)) return 0;
+        if (k <= 0) return -1;
+        in->rx.len += (size_t)k;
+        return 1;
     }
-    return 0;
+}
+
+/* The reply at the front of in->rx, after dropping those taken from the mirror already:
+   1 complete (*body_len set), 0 not yet all there (*body_len: its length, or 0 if not
+   known yet), -1 malformed or a reply to nothing asked. */
+static int rx_front(Instance *in, uint32_t *body_len) {
+    for (;;) {
+        *body_len = 0;
+        if (in->rx.len < 8) return 0;
+        uint32_t n = 0, seq = 0;
+        memcpy(&n, in->rx.data, 4);
+        memcpy(&seq, in->rx.data + 4, 4);
+        if (n < 20 || n > MAX_FRAME) return -1;  /* 20: the fixed fields */
+        int32_t age = (int32_t)(seq - (in->reply_seq + 1u));
+        if (age > 0) return -1;
+        *body_len = n;
+        if (in->rx.len < 4 + (size_t)n) return 0;
+        if (age == 0) return 1;
+        rx_consume(in, 4 + (size_t)n);
+    }
+}
+
+/* What has arrived, without waiting: 1 when the awaited reply is complete in in->rx, 0
+   when it is not (yet), -1 when the socket failed (the read then reports it). */
+static int rx_pump(Instance *in) {
+    for (;;) {
+        uint32_t n = 0;
+        int f = rx_front(in, &n);
+        if (f != 0) return f;
+        int r = rx_read(in, 4 + (size_t)n - (n ? in->rx.len : 0), -1, 1);
+        if (r <= 0) return r;
+    }
 }
 
 /* ----------------------------------------------------------- waiting for a reply */
@@ -286,28 +387,56 @@ static inline void cpu_relax(void) {
 #endif
 }
 
-/* Return once the socket is readable, or once polling gave up (the read then blocks). */
-static void await_reply(Instance *in, int slot, uint64_t sent_ns) {
+/* Wait for the reply to the call just sent, sleeping and then polling (see above).
+   1: the reply is in the mirror (reply_from_mirror takes it); 0: read it from the socket
+   (it is there, or polling gave up and the read blocks, or the socket failed). */
+static int await_reply(Instance *in, int slot, uint64_t sent_ns) {
+    uint32_t expected = in->reply_seq + 1u;
+    if (rx_pump(in) != 0) return 0;
+    if (mirror_has(in, expected)) return 1;
     uint64_t awake = 0, budget = spin_budget_ns(&awake);
-    if (budget == 0) return;
+    if (budget == 0) return 0;
     struct pollfd pfd = { in->sock, POLLIN, 0 };
     uint64_t expect = in->took_ns[slot][0];  /* the shortest of the last few: a reply is rarely earlier */
     for (int k = 1; k < 4; k++)
         if (in->took_ns[slot][k] < expect) expect = in->took_ns[slot][k];
     if (expect <= SPIN_LEAD_NS && !(in->worker_polls && sent_ns - in->last_reply_ns < awake))
-        return;  /* a short call to a worker that was idle: see above */
+        return 0;  /* a short call to a worker that was idle: see above */
     if (expect > SPIN_LEAD_NS) {
-        uint64_t nap = expect - SPIN_LEAD_NS;
-        struct timespec ts = { (time_t)(nap / 1000000000ull), (long)(nap % 1000000000ull) };
-        int r = ppoll(&pfd, 1, &ts, NULL);
-        if (r != 0) return;  /* the reply came early (or an error, which the read reports) */
+        uint64_t wake_at = sent_ns + (expect - SPIN_LEAD_NS);
+        for (;;) {
+            uint64_t t = now_ns();
+            if (t >= wake_at) break;
+            struct timespec ts = { (time_t)((wake_at - t) / 1000000000ull), (long)((wake_at - t) % 1000000000ull) };
+            int r = ppoll(&pfd, 1, &ts, NULL);
+            if (r == 0) break;
+            if (mirror_has(in, expected)) return 1;
+            if (r < 0 && errno != EINTR) return 0;
+            if (r > 0 && rx_pump(in) != 0) return 0;
+            /* woken by a reply that the mirror gave already: sleep on */
+        }
     }
     uint64_t deadline = now_ns() + budget;
-    for (;;) {
-        if (poll(&pfd, 1, 0) != 0) return;
-        if (now_ns() > deadline) return;
-        for (int k = 0; k < 32; k++) cpu_relax();
+    int got = 0;
+    if (in->mirror) __atomic_store_n(&in->mirror->host_polls, 1, __ATOMIC_SEQ_CST);
+    for (unsigned spins = 0;; spins++) {
+        if (mirror_has(in, expected)) { got = 1; break; }
+        /* the socket: a reply too large for the mirror, or the worker's end */
+        if ((!in->mirror || (spins & 7u) == 0) && poll(&pfd, 1, 0) != 0) {
+            if (mirror_has(in, expected)) { got = 1; break; }
+            if (rx_pump(in) != 0) break;
+        }
+        if (now_ns() > deadline) break;
+        for (int k = 0; k < 8; k++) cpu_relax();
     }
+    if (in->mirror) {
+        /* The acknowledgement before the end of polling: a worker that sees polling end
+           and no acknowledgement sends the reply on the socket as well. */
+        if (got) __atomic_store_n(&in->mirror->host_ack, (uint64_t)expected, __ATOMIC_SEQ_CST);
+        __atomic_store_n(&in->mirror->host_polls, 0, __ATOMIC_SEQ_CST);
+        if (!got && mirror_has(in, expected)) got = 1;  /* published as polling ended */
+    }
+    return got;
 }
 
 static void describe_worker_end(Instance *in, const char *what) {
@@ -346,50 +475,56 @@ static void mark_fatal(Instance *in, const char *what) {
     describe_worker_end(in, what);
 }
 
-static int send_request(Instance *in, uint32_t op, const Buf *body) {
-    if (body && body->failed) return -1;
+/* Pipelined requests wait in in->outbox and go with the next answered one, in one
+   send, as one OP_BATCH frame: the worker then reads and dispatches one frame for the
+   lot (a master's trial is set-state, set-real, doStep). The outbox's first 8 bytes are
+   the batch frame's header, its sub-frames follow. */
+#define OUTBOX_MAX 65536u
+
+static void put_frame(Buf *b, uint32_t op, const Buf *body) {
     size_t n = body ? body->len : 0;
     uint32_t header[2] = { (uint32_t)(n + 4), op };
-    if (n == 0 || n > 4096) {
-        if (write_all(in->sock, header, sizeof header) != 0) return -1;
-        return n ? write_all(in->sock, body->data, n) : 0;
-    }
-    unsigned char frame[sizeof header + 4096];  /* one send, one wake-up, for the usual small request */
-    memcpy(frame, header, sizeof header);
-    memcpy(frame + sizeof header, body->data, n);
-    return write_all(in->sock, frame, sizeof header + n);
+    buf_put(b, header, sizeof header);
+    if (n) buf_put(b, body->data, n);
 }
 
-/* Read one reply; forwards its log messages. Returns its status, or -1 on a broken
-   pipe/frame (then the instance is fatal). `payload` (may be NULL) receives the rest. */
-static int read_reply(Instance *in, Buf *payload, int timeout_ms) {
-    /* Usually the whole reply arrives at once: one recv() into the stack. Nothing else can
-       follow it (only answered calls get replies), so more bytes than its frame is an error. */
-    unsigned char first[4096];
-    size_t got = 0;
-    while (got < 4) {
-        if (timeout_ms >= 0) {
-            struct pollfd pfd = { in->sock, POLLIN, 0 };
-            int r = poll(&pfd, 1, timeout_ms);
-            if (r < 0 && errno == EINTR) continue;
-            if (r <= 0) return -1;
-        }
-        ssize_t k = recv(in->sock, first + got, sizeof first - got, 0);
-        if (k < 0 && errno == EINTR) continue;
-        if (k <= 0) return -1;
-        got += (size_t)k;
+/* Send the outbox, then (op, body) unless op is 0: one send. */
+static int flush_outbox(Instance *in, uint32_t op, const Buf *body) {
+    Buf *out = &in->outbox;
+    int batch = out->len > 8;
+    if (!batch) out->len = 0;  /* nothing waiting: the request alone */
+    else {
+        uint32_t header[2] = { (uint32_t)(out->len - 4), OP_BATCH | OP_DEFERRED };
+        memcpy(out->data, header, sizeof header);
     }
-    uint32_t len = 0;
-    memcpy(&len, first, 4);
-    if (len < 16 || len > MAX_FRAME || got > 4 + (size_t)len) return -1;  /* 16: the fixed fields */
-    unsigned char *frame = malloc(len);
-    if (!frame) return -1;
-    memcpy(frame, first + 4, got - 4);
-    if (got - 4 < len && read_all(in->sock, frame + (got - 4), len - (got - 4), timeout_ms) != 0) {
-        free(frame);
-        return -1;
-    }
-    Reader rdr = { frame, len, 0 };
+    if (op) put_frame(out, op, body);
+    int rc = out->failed ? -1 : out->len ? write_all(in->sock, out->data, out->len) : 0;
+    out->len = 0;
+    out->failed = 0;
+    return rc;
+}
+
+static int send_request(Instance *in, uint32_t op, const Buf *body) {
+    if (body && body->failed) return -1;
+    return flush_outbox(in, op, body);
+}
+
+static int queue_request(Instance *in, uint32_t op, const Buf *body) {
+    if (body && body->failed) return -1;
+    size_t n = 8 + (body ? body->len : 0);
+    if (in->outbox.len > 8 && in->outbox.len + n > OUTBOX_MAX && flush_outbox(in, 0, NULL) != 0) return -1;
+    if (n > OUTBOX_MAX) return flush_outbox(in, op, body);  /* too large to wait: now, alone */
+    if (in->outbox.len == 0) buf_put(&in->outbox, (const uint32_t[2]){ 0, 0 }, 8);  /* the batch header */
+    put_frame(&in->outbox, op, body);
+    return in->outbox.failed ? -1 : 0;
+}
+
+/* Take the reply body `body` (the wire's reply less its length): forwards its log
+   messages; returns its status, or -1 on a malformed reply (then the instance is fatal).
+   `payload` (may be NULL) receives the rest. */
+static int parse_reply(Instance *in, const unsigned char *body, uint32_t len, Buf *payload) {
+    Reader rdr = { body, len, 0 };
+    uint32_t seq = rd_u32(&rdr);
     int32_t status = rd_i32(&rdr);
     int32_t deferred = rd_i32(&rdr);
     uint32_t flags = rd_u32(&rdr);
@@ -401,16 +536,48 @@ static int read_reply(Instance *in, Buf *payload, int timeout_ms) {
         if (!rdr.bad) log_msg(in, (fmi2Status)ls, cat, "%s", msg);
         free(cat); free(msg);
     }
-    if (rdr.bad || status < 0 || status > fmi2Pending || deferred < 0 || deferred > fmi2Fatal) {
-        free(frame);
+    if (rdr.bad || seq != in->reply_seq + 1u || status < 0 || status > fmi2Pending || deferred < 0
+        || deferred > fmi2Fatal)
         return -1;
-    }
+    in->reply_seq = seq;
     in->deferred_status = deferred;
     in->worker_polls = (flags & 1u) != 0;
     in->unanswered = 0;
     if (payload) { payload->len = 0; buf_put(payload, rdr.p, rdr.left); }
-    free(frame);
     return status;
+}
+
+/* Read the awaited reply from the socket (dropping those the mirror gave already). */
+static int read_reply(Instance *in, Buf *payload, int timeout_ms) {
+    uint32_t n = 0;
+    for (;;) {
+        int f = rx_front(in, &n);
+        if (f < 0) return -1;
+        if (f == 1) break;
+        if (rx_read(in, 4 + (size_t)n - (n ? in->rx.len : 0), timeout_ms, 0) != 1) return -1;
+    }
+    int s = parse_reply(in, in->rx.data + 4, n, payload);
+    rx_consume(in, 4 + (size_t)n);
+    return s;
+}
+
+/* Take the awaited reply from the mirror; acknowledged at once, so that the worker need
+   not send it on the socket too. */
+static int reply_from_mirror(Instance *in, Buf *payload) {
+    ReplyMirror *m = in->mirror;
+    uint32_t n = 0;
+    memcpy(&n, m->frame, 4);
+    if (n < 20 || n > sizeof m->frame - 4) return -1;
+    unsigned char local[4096];
+    unsigned char *body = n <= sizeof local ? local : malloc(n);
+    if (!body) return -1;
+    memcpy(body, m->frame + 4, n);
+    uint32_t seq = 0;
+    memcpy(&seq, body, 4);
+    if (seq == in->reply_seq + 1u) __atomic_store_n(&m->host_ack, (uint64_t)seq, __ATOMIC_RELEASE);
+    int s = parse_reply(in, body, n, payload);
+    if (body != local) free(body);
+    return s;
 }
 
 static fmi2Status combine(Instance *in, int status) {
@@ -432,8 +599,7 @@ static fmi2Status call(Instance *in, uint32_t op, const Buf *body, Buf *payload,
     if (send_request(in, op, body) != 0) { mark_fatal(in, what); return fmi2Fatal; }
     int slot = op == OP_DO_STEP ? 0 : 1;
     uint64_t sent = now_ns();
-    await_reply(in, slot, sent);
-    int s = read_reply(in, payload, -1);
+    int s = await_reply(in, slot, sent) ? reply_from_mirror(in, payload) : read_reply(in, payload, -1);
     in->last_reply_ns = now_ns();
     in->took_ns[slot][in->took_next[slot]++ % 4] = in->last_reply_ns - sent;
     if (s < 0) { mark_fatal(in, what); return fmi2Fatal; }
@@ -447,7 +613,7 @@ static fmi2Status call_deferred(Instance *in, uint32_t op, const Buf *body, cons
         log_msg(in, fmi2Error, "logStatusError", "%s: the instance is unusable after a fatal error", what);
         return fmi2Error;
     }
-    if (send_request(in, op | OP_DEFERRED, body) != 0) { mark_fatal(in, what); return fmi2Fatal; }
+    if (queue_request(in, op | OP_DEFERRED, body) != 0) { mark_fatal(in, what); return fmi2Fatal; }
     in->unanswered++;
     return fmi2OK;
 }
@@ -606,10 +772,11 @@ static int start_worker(Instance *in, const char *resources) {
         envp[k++] = "PYTHONUNBUFFERED=1";
         envp[k] = NULL;
     }
-    char fd_arg[16];
-    snprintf(fd_arg, sizeof fd_arg, "%d", 3);
-    char *argv_direct[] = { exe, "-m", WORKER_MODULE, fd_arg, NULL };
-    char *argv_loader[] = { "/lib64/ld-linux-x86-64.so.2", exe, "-m", WORKER_MODULE, fd_arg, NULL };
+    int mirror_fd = mirror_create(&in->mirror);
+    /* argv: the socket's descriptor, then the mirror's (absent: none) */
+    char *mirror_arg = mirror_fd >= 0 ? "4" : NULL;
+    char *argv_direct[] = { exe, "-m", WORKER_MODULE, "3", mirror_arg, NULL };
+    char *argv_loader[] = { "/lib64/ld-linux-x86-64.so.2", exe, "-m", WORKER_MODULE, "3", mirror_arg, NULL };
     char **argv = use_loader ? argv_loader : argv_direct;
 
     posix_spawn_file_actions_t fa;
@@ -625,6 +792,7 @@ static int start_worker(Instance *in, const char *resources) {
         posix_spawn_file_actions_addopen(&fa, 2, "/dev/null", O_WRONLY, 0);
     }
     posix_spawn_file_actions_adddup2(&fa, sv[1], 3);
+    if (mirror_fd >= 0) posix_spawn_file_actions_adddup2(&fa, mirror_fd, 4);
     /* Its own process group: a Ctrl-C in the host's terminal is the host's to handle. */
     sigset_t none, defaults;
     sigemptyset(&none);
@@ -643,6 +811,7 @@ static int start_worker(Instance *in, const char *resources) {
     free(envp); free(env_home); free(env_ld);
     close(sv[1]);
     if (errfd >= 0) close(errfd);
+    if (mirror_fd >= 0) close(mirror_fd);  /* the mapping stays */
     if (rc != 0) {
         log_msg(in, fmi2Error, "logStatusError", "fmi2Instantiate: cannot start the FMU's Python runtime %s: %s",
                 exe, strerror(rc));
@@ -706,6 +875,9 @@ static void destroy(Instance *in) {
     free_strings(in);
     free(in->serial);
     free(in->real_vr); free(in->real_flags); free(in->real_cache);
+    buf_free(&in->rx);
+    buf_free(&in->outbox);
+    if (in->mirror) munmap(in->mirror, MIRROR_SIZE);
     free(in->name);
     pthread_mutex_destroy(&in->lock);
     free(in);
@@ -723,6 +895,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     pthread_mutex_init(&in->lock, NULL);
     in->sock = -1;
     in->pid = -1;
+    in->reply_seq = UINT32_MAX;  /* the worker's hello is reply 0 */
     in->name = strdup(instanceName ? instanceName : "");
     if (functions) { in->logger = functions->logger; in->env = functions->componentEnvironment; }
     in->logging_on = loggingOn ? 1 : 0;

@@ -1,7 +1,8 @@
 """The FMU's worker process: runs one pythonfmu slave for the C library fmi2_process_bridge.c.
 
 Started by fmi2Instantiate as `<resources>/flapcosim_runtime/bin/python3 -m
-flapcosim.slaves.fmi_worker 3`, with the socket to the host on fd 3. It answers each
+flapcosim.slaves.fmi_worker 3 [4]`, with the socket to the host on fd 3 and, on x86-64,
+the library's reply mirror (a shared page, see Replier) on fd 4. It answers each
 request with a status and the slave's log messages, except the pipelined ones (flag
 OP_DEFERRED: set-real, get-, set- and free-state), whose statuses and messages go with
 the next reply (wire format in the C file). After a reply it polls the socket for a
@@ -32,9 +33,9 @@ import struct
 import sys
 import traceback
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 OP_DEFERRED = 0x80000000
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 (OP_INSTANTIATE, OP_SETUP, OP_ENTER_INIT, OP_EXIT_INIT, OP_TERMINATE, OP_RESET, OP_FREE,
@@ -43,6 +44,7 @@ OP_SET_REAL, OP_GET_REAL, OP_SET_INTEGER, OP_GET_INTEGER = 10, 11, 12, 13
 OP_SET_BOOLEAN, OP_GET_BOOLEAN, OP_SET_STRING, OP_GET_STRING = 14, 15, 16, 17
 OP_DO_STEP = 20
 OP_GET_STATE, OP_SET_STATE, OP_FREE_STATE, OP_SERIALIZE, OP_DESERIALIZE = 30, 31, 32, 33, 34
+OP_BATCH = 40  # always with OP_DEFERRED: its body is pipelined requests' frames, run in order
 
 INSTANTIATED, INITIALIZATION, STEP, TERMINATED = "instantiated", "initialization", "step", "terminated"
 _MODE_CODES = {INSTANTIATED: 0, INITIALIZATION: 1, STEP: 2, TERMINATED: 3}
@@ -633,36 +635,113 @@ class RequestReader:
         return op, body
 
 
-_PLAIN_REPLY = struct.Struct("<IiiII")
 REPLY_WORKER_POLLS = 1  # reply flag: the worker polls for the next request for a while
+_REPLY_HEAD = struct.Struct("<IIiiII")  # body length, seq, status, deferred status, flags, log count
+# The reply mirror shared with the C library (its layout there): 8-byte words, the
+# worker's seq word 0, the library's acknowledgement word 8 and polling word 9; the
+# frame from byte 128.
+_MIRROR_SEQ, _MIRROR_ACK, _MIRROR_POLLS, _MIRROR_FRAME = 0, 8, 9, 128
+# How long to wait for a polling library to take a mirrored reply before sending it on
+# the socket too (it takes one within a microsecond or two).
+_MIRROR_ACK_WAIT_S = 50e-6
 
 
-def _reply(sock: socket.socket, status: int, deferred: int, logs: list[tuple[int, str, str]],
-           payload: bytes, flags: int = 0) -> None:
+class Replier:
+    """Sends the replies, numbered (seq; the hello is 0). With a mirror (the shared
+    page that the C library maps, see the C file), each reply that fits is written there
+    first; a library that is polling takes it from there and acknowledges it, and only
+    a reply not acknowledged at once goes on the socket as well (so a library asleep in
+    poll() is woken). The frame is written before its seq: x86-64 keeps stores in order
+    (the library offers a mirror on x86-64 only)."""
+
+    def __init__(self, sock: socket.socket, mirror: Any = None) -> None:
+        import time
+
+        self.sock, self.seq, self.clock = sock, 0, time.perf_counter
+        self.mirror = mirror
+        self.words = memoryview(mirror)[:_MIRROR_FRAME].cast("Q") if mirror is not None else None
+        self.capacity = len(mirror) - _MIRROR_FRAME if mirror is not None else 0
+
+    def send(self, status: int, deferred: int, logs: list[tuple[int, str, str]], payload: bytes,
+             flags: int = 0, mirrored: bool = True) -> None:
+        seq = self.seq & 0xFFFFFFFF
+        self.seq += 1
+        mirror = self.mirror
+        if mirror is None or not mirrored:
+            self.sock.sendall(_frame(seq, status, deferred, logs, payload, flags))
+            return
+        if not logs and len(payload) <= self.capacity - 24:  # the usual reply, written in place
+            end = _MIRROR_FRAME + 24 + len(payload)
+            _REPLY_HEAD.pack_into(mirror, _MIRROR_FRAME, 20 + len(payload), seq, status, deferred, flags, 0)
+            mirror[_MIRROR_FRAME + 24:end] = payload
+        else:
+            frame = _frame(seq, status, deferred, logs, payload, flags)
+            if len(frame) > self.capacity:
+                self.sock.sendall(frame)
+                return
+            end = _MIRROR_FRAME + len(frame)
+            mirror[_MIRROR_FRAME:end] = frame
+        if not self._taken(seq):
+            self.sock.sendall(mirror[_MIRROR_FRAME:end])
+
+    def _taken(self, seq: int) -> bool:
+        """Publish reply `seq` in the mirror; whether a polling library took it at once."""
+        words = self.words
+        words[_MIRROR_SEQ] = seq
+        deadline = 0.0
+        while words[_MIRROR_ACK] != seq:
+            if not words[_MIRROR_POLLS]:  # not polling (any more): the socket must wake it
+                return words[_MIRROR_ACK] == seq  # it acknowledges before it stops polling
+            if not deadline:
+                deadline = self.clock() + _MIRROR_ACK_WAIT_S
+            elif self.clock() > deadline:
+                return False
+        return True
+
+
+def _frame(seq: int, status: int, deferred: int, logs: list[tuple[int, str, str]], payload: bytes,
+           flags: int) -> bytes:
+    """One reply as the wire carries it."""
     if not logs:
-        sock.sendall(_PLAIN_REPLY.pack(16 + len(payload), status, deferred, flags, 0) + payload)
-        return
-    parts = [struct.pack("<iiII", status, deferred, flags, len(logs))]
+        return _REPLY_HEAD.pack(20 + len(payload), seq, status, deferred, flags, 0) + payload
+    parts = [struct.pack("<IiiII", seq, status, deferred, flags, len(logs))]
     for s, category, message in logs:
         parts.append(struct.pack("<i", s) + _pack_str(category) + _pack_str(message))
-    parts.append(payload)
-    body = b"".join(parts)
-    sock.sendall(struct.pack("<I", len(body)) + body)
+    body = b"".join(parts) + payload
+    return struct.pack("<I", len(body)) + body
+
+
+def batch_requests(body: bytes) -> Iterator[tuple[int, bytes]]:
+    """The pipelined requests (opcode, body) packed in an OP_BATCH request's body, one at
+    a time (a batch may hold thousands)."""
+    pos = 0
+    while pos < len(body):
+        if pos + 8 > len(body):
+            raise ConnectionResetError("malformed batch of requests")
+        length, op = _HEADER.unpack_from(body, pos)
+        end = pos + 4 + length
+        if length < 4 or end > len(body) or not op & OP_DEFERRED or op == OP_BATCH | OP_DEFERRED:
+            raise ConnectionResetError("malformed batch of requests")
+        yield op, body[pos + 8:end]
+        pos = end
 
 
 def handle(session: Session, op: int, body: bytes) -> tuple[int, bytes]:
     """Run one request: (status, payload); messages are queued in the session."""
     handler = _DISPATCH.get(op)
     payload, status = b"", OK
+    slave = session.slave
     # Messages queued before this request belong to pipelined ones (reported as such).
     ours_from = len(session.pending_logs)
-    slave_from = session.slave_log_mark = len(session.slave.log_queue) if session.slave is not None else 0
+    slave_from = session.slave_log_mark = len(slave.log_queue) if slave is not None else 0
     try:
         if handler is None:
             raise FmiCallError(f"unknown request {op}")
-        if session.slave is None and op != OP_INSTANTIATE:
+        if slave is None and op != OP_INSTANTIATE:
             raise FmiCallError("the instance was not instantiated")
         payload = handler(session, _Frame(body))
+        if slave is session.slave and len(session.pending_logs) == ours_from and len(slave.log_queue) == slave_from:
+            return OK, payload  # the usual case: no message queued
     except SlaveReportedError:
         status = ERROR
     except FmiCallError as exc:
@@ -720,9 +799,11 @@ class RequestProfile:
         self.file.close()
 
 
-def serve(sock: socket.socket, spin_s: float = 0.0, profile: RequestProfile | None = None) -> int:
+def serve(sock: socket.socket, spin_s: float = 0.0, profile: RequestProfile | None = None,
+          mirror: Any = None) -> int:
     session = Session()
-    _reply(sock, OK, OK, [], struct.pack("<I", PROTOCOL_VERSION))
+    replies = Replier(sock, mirror)
+    replies.send(OK, OK, [], struct.pack("<I", PROTOCOL_VERSION), mirrored=False)
     requests = RequestReader(sock, spin_s)
     deferred = OK  # worst status of the pipelined requests since the last reply
     started = 0
@@ -734,8 +815,16 @@ def serve(sock: socket.socket, spin_s: float = 0.0, profile: RequestProfile | No
         if profile is not None:
             started = profile.clock()
         if op == OP_FREE:
-            _reply(sock, OK, OK, [], b"")
+            replies.send(OK, OK, [], b"", mirrored=False)  # the library reads it with a timeout
             return 0
+        if op == OP_BATCH | OP_DEFERRED:
+            for sub_op, sub_body in batch_requests(body):
+                status, _ = handle(session, sub_op & ~OP_DEFERRED, sub_body)
+                deferred = max(deferred, status)  # its messages stay queued for the next reply
+                if profile is not None:
+                    profile.record(sub_op, started, profile.clock(), session.slave)
+                    started = profile.clock()
+            continue
         status, payload = handle(session, op & ~OP_DEFERRED, body)
         if op & OP_DEFERRED:
             deferred = max(deferred, status)  # its messages stay queued for the next reply
@@ -746,7 +835,7 @@ def serve(sock: socket.socket, spin_s: float = 0.0, profile: RequestProfile | No
         if logs and not session.logging_on:
             logs = [entry for entry in logs if entry[0] != OK]
         answered = profile.clock() if profile is not None else 0
-        _reply(sock, status, deferred, logs, payload, REPLY_WORKER_POLLS if requests.will_poll() else 0)
+        replies.send(status, deferred, logs, payload, REPLY_WORKER_POLLS if requests.will_poll() else 0)
         requests.replied = True
         deferred = OK
         if profile is not None:  # after the reply: the host need not wait for it
@@ -756,10 +845,21 @@ def serve(sock: socket.socket, spin_s: float = 0.0, profile: RequestProfile | No
 def main(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C belongs to the host
     fd = int(argv[1]) if len(argv) > 1 else 3
-    try:
-        os.closerange(fd + 1, 1024)  # whatever else the host had open and inheritable
-    except OSError:
-        pass
+    mirror_fd = int(argv[2]) if len(argv) > 2 else -1  # the library's reply mirror (Replier)
+    for low, high in ((fd + 1, mirror_fd), (max(fd, mirror_fd) + 1, 1024)):
+        try:
+            os.closerange(low, high)  # whatever else the host had open and inheritable
+        except OSError:
+            pass
+    mirror = None
+    if mirror_fd >= 0:
+        import mmap
+
+        try:
+            mirror = mmap.mmap(mirror_fd, 0)
+        except (OSError, ValueError) as exc:  # the replies go on the socket alone
+            print(f"flapcosim FMU worker: no reply mirror: {_describe(exc)}", file=sys.stderr)
+        os.close(mirror_fd)
     runtime = Path(sys.prefix)
     try:
         configure_numba_cache(runtime)
@@ -773,7 +873,7 @@ def main(argv: list[str]) -> int:
         except OSError as exc:
             print(f"flapcosim FMU worker: no request profile: {_describe(exc)}", file=sys.stderr)
     try:
-        return serve(sock, spin_seconds(), profile)
+        return serve(sock, spin_seconds(), profile, mirror)
     except (BrokenPipeError, ConnectionResetError):
         return 0
     finally:

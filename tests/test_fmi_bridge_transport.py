@@ -1,0 +1,169 @@
+"""The C library's transport to its worker (fmi2_process_bridge.c), through fmpy.
+
+A tiny FMU is made of the library and a stand-in runtime: a script that runs the real
+worker (flapcosim.slaves.fmi_worker) in this project's Python with a tiny slave. Each
+host runs in its own process (a framing defect can crash it). Covered: replies taken
+from the reply mirror, copies of mirrored replies arriving on the socket afterwards
+(which the library must drop), replies too large for the mirror, the socket alone
+(mirror off, polling off), and pipelined calls batched with the next answered call,
+also past the library's batch size.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+GUID = "{flapcosim-transport-test}"
+MODEL = "TinyTransport"
+
+_SLAVE = textwrap.dedent('''
+    from pythonfmu import Fmi2Causality, Fmi2Slave, Integer, Real, String
+
+    class TinyTransport(Fmi2Slave):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.u, self.y, self.n = 0.0, 0.0, 1
+            self.register_variable(Real("u", causality=Fmi2Causality.input))
+            self.register_variable(Real("y", causality=Fmi2Causality.output))
+            self.register_variable(Integer("n", causality=Fmi2Causality.input))
+            self.register_variable(String("text", causality=Fmi2Causality.output,
+                                          getter=lambda: "x" * self.n))
+
+        def fmi_step_size(self):
+            return 0.5
+
+        def do_step(self, current_time, step_size):
+            self.y = 2.0 * self.u
+            return True
+''')
+
+# The stand-in runtime's worker: the real one, counting how its replies went. With
+# FLAPCOSIM_TEST_SOCKET_COPIES=1 every mirrored reply also goes on the socket, as when a
+# polling library does not acknowledge in time.
+_ENTRY = textwrap.dedent('''
+    import json, os, sys
+    from flapcosim.slaves import fmi_worker as w
+
+    counts = {"mirror_only": 0, "mirrored_and_socket": 0}
+    taken = w.Replier._taken
+
+    def counting(self, seq):
+        took = taken(self, seq)
+        if took and os.environ.get("FLAPCOSIM_TEST_SOCKET_COPIES") != "1":
+            counts["mirror_only"] += 1
+            return True
+        counts["mirrored_and_socket"] += 1
+        return False
+
+    w.Replier._taken = counting
+    try:
+        code = w.main([sys.argv[0], *sys.argv[3:]])  # less "-m flapcosim.slaves.fmi_worker"
+    finally:
+        with open(os.environ["FLAPCOSIM_TEST_COUNTS"], "w") as out:
+            json.dump(counts, out)
+    sys.exit(code)
+''')
+
+_MODEL_DESCRIPTION = f'''<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="{MODEL}" guid="{GUID}">
+  <CoSimulation modelIdentifier="{MODEL}" canGetAndSetFMUstate="true"/>
+  <ModelVariables>
+    <ScalarVariable name="u" valueReference="0" causality="input" variability="continuous"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="y" valueReference="1" causality="output" variability="continuous"><Real/></ScalarVariable>
+    <ScalarVariable name="n" valueReference="2" causality="input" variability="discrete"><Integer start="1"/></ScalarVariable>
+    <ScalarVariable name="text" valueReference="3" causality="output" variability="discrete"><String/></ScalarVariable>
+  </ModelVariables>
+  <ModelStructure><Outputs><Unknown index="2"/><Unknown index="4"/></Outputs></ModelStructure>
+</fmiModelDescription>
+'''
+
+# Trial cycles as a strong-coupling master runs them, long string outputs (replies too
+# large for the mirror), and a burst of pipelined calls larger than one batch.
+_HOST = textwrap.dedent('''
+    import sys
+    from fmpy import instantiate_fmu, read_model_description
+
+    folder = sys.argv[1]
+    fmu = instantiate_fmu(folder, read_model_description(folder, validate=False))
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    t = 0.0
+    for n in range(150):
+        saved = fmu.getFMUstate()
+        for trial in range(3):
+            fmu.setFMUstate(saved)
+            fmu.setReal([0], [n + 0.25 * trial])
+            fmu.doStep(t, 0.5)
+            assert fmu.getReal([1]) == [2.0 * (n + 0.25 * trial)], (n, trial)
+        fmu.freeFMUstate(saved)
+        t += 0.5
+        if n % 25 == 0:
+            size = 100_000 + n
+            fmu.setInteger([2], [size])
+            (text,) = fmu.getString([3])
+            assert text == b"x" * size or text == "x" * size, (n, len(text))
+    for k in range(6000):  # about 140 kB of requests, none answered
+        fmu.setReal([0], [float(k)])
+    fmu.doStep(t, 0.5)
+    assert fmu.getReal([1]) == [2.0 * 5999.0]
+    fmu.terminate()
+    fmu.freeInstance()
+    print("host ok")
+''')
+
+
+@pytest.fixture(scope="module")
+def tiny_fmu(tmp_path_factory) -> Path:
+    from flapcosim.slaves.self_contained import compile_bridge
+
+    folder = tmp_path_factory.mktemp("tiny transport fmu")
+    binaries = folder / "binaries" / "linux64"
+    binaries.mkdir(parents=True)
+    compile_bridge(MODEL, GUID, binaries / f"{MODEL}.so")
+    resources = folder / "resources"
+    runtime_bin = resources / "flapcosim_runtime" / "bin"
+    runtime_bin.mkdir(parents=True)
+    (resources / "slavemodule.txt").write_text("tiny_transport_slave")
+    (resources / "tiny_transport_slave.py").write_text(_SLAVE)
+    entry = resources / "transport_test_worker.py"
+    entry.write_text(_ENTRY)
+    python = runtime_bin / "python3"
+    python.write_text(f'#!/bin/sh\nunset PYTHONHOME\nexport PYTHONPATH="{ROOT / "fmu_src"}"\n'
+                      f'exec "{sys.executable}" "{entry}" "$@"\n')
+    python.chmod(0o755)
+    (folder / "modelDescription.xml").write_text(_MODEL_DESCRIPTION)
+    return folder
+
+
+@pytest.mark.skipif(platform.system() != "Linux", reason="the FMU library is built for Linux")
+@pytest.mark.parametrize("name, env", [
+    ("mirror", {}),
+    ("mirror, every reply also on the socket", {"FLAPCOSIM_TEST_SOCKET_COPIES": "1"}),
+    ("no mirror", {"FLAPCOSIM_FMU_MIRROR": "0"}),
+    ("no polling", {"FLAPCOSIM_FMU_SPIN_US": "0"}),
+])
+def test_every_reply_arrives_once_and_in_order(tiny_fmu, tmp_path, name, env):
+    counts = tmp_path / "counts.json"
+    run_env = dict(os.environ, FLAPCOSIM_TEST_COUNTS=str(counts), **env)
+    done = subprocess.run([sys.executable, "-c", _HOST, str(tiny_fmu)], env=run_env, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0 and "host ok" in done.stdout, done.stdout + done.stderr
+    replies = json.loads(counts.read_text())
+    x86 = platform.machine() in ("x86_64", "AMD64")
+    if name == "mirror" and x86:
+        assert replies["mirror_only"] > 300  # the polling library took most replies from the mirror
+    elif name == "mirror, every reply also on the socket" and x86:
+        assert replies["mirror_only"] == 0 and replies["mirrored_and_socket"] > 400
+    elif name == "no mirror":
+        assert replies == {"mirror_only": 0, "mirrored_and_socket": 0}
+    elif name == "no polling":
+        assert replies["mirror_only"] == 0  # a library asleep in poll() never acknowledges
