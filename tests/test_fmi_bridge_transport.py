@@ -45,19 +45,40 @@ _SLAVE = textwrap.dedent('''
             return True
 ''')
 
-# The stand-in runtime's worker: the real one, counting how its replies went. With
-# FLAPCOSIM_TEST_SOCKET_COPIES=1 every mirrored reply also goes on the socket, as when a
-# polling library does not acknowledge in time.
+# The stand-in runtime's worker: the real one, counting how replies and requests went.
+# FLAPCOSIM_TEST_SOCKET_COPIES=1: every mirrored reply also goes on the socket, as when a
+# polling library does not acknowledge in time; of the transmissions of requests that the
+# library writes into the mirror, a third are refused (it sends them on the socket) and a
+# third are taken late, after the library gave up and sent them on the socket as well
+# (the worker must drop those copies).
 _ENTRY = textwrap.dedent('''
-    import json, os, sys
+    import json, os, sys, time
     from flapcosim.slaves import fmi_worker as w
 
-    counts = {"mirror_only": 0, "mirrored_and_socket": 0}
+    copies = os.environ.get("FLAPCOSIM_TEST_SOCKET_COPIES") == "1"
+    counts = {"mirror_only": 0, "mirrored_and_socket": 0, "requests_from_mirror": 0, "late": 0}
     taken = w.Replier._taken
+    take_request = w.RequestReader._take_mirrored
+    offered = [0]
+
+    def taking(self):
+        if self.req[0] != self._next_tx() or self.buffer or self.tx_left or self.skip:
+            return take_request(self)
+        offered[0] += 1
+        if copies and offered[0] % 3 == 1:
+            return False
+        if copies and offered[0] % 3 == 2:
+            time.sleep(300e-6)  # past the library's wait: it sends a copy on the socket
+            counts["late"] += 1
+        took = take_request(self)
+        counts["requests_from_mirror"] += took
+        return took
+
+    w.RequestReader._take_mirrored = taking
 
     def counting(self, seq):
         took = taken(self, seq)
-        if took and os.environ.get("FLAPCOSIM_TEST_SOCKET_COPIES") != "1":
+        if took and not copies:
             counts["mirror_only"] += 1
             return True
         counts["mirrored_and_socket"] += 1
@@ -158,12 +179,15 @@ def test_every_reply_arrives_once_and_in_order(tiny_fmu, tmp_path, name, env):
                           text=True, timeout=300)
     assert done.returncode == 0 and "host ok" in done.stdout, done.stdout + done.stderr
     replies = json.loads(counts.read_text())
+    print(name, replies)
     x86 = platform.machine() in ("x86_64", "AMD64")
     if name == "mirror" and x86:
         assert replies["mirror_only"] > 300  # the polling library took most replies from the mirror
+        assert replies["requests_from_mirror"] > 300  # and the polling worker most requests
     elif name == "mirror, every reply also on the socket" and x86:
         assert replies["mirror_only"] == 0 and replies["mirrored_and_socket"] > 400
+        assert replies["late"] > 50 and replies["requests_from_mirror"] > 100
     elif name == "no mirror":
-        assert replies == {"mirror_only": 0, "mirrored_and_socket": 0}
+        assert replies == {"mirror_only": 0, "mirrored_and_socket": 0, "requests_from_mirror": 0, "late": 0}
     elif name == "no polling":
-        assert replies["mirror_only"] == 0  # a library asleep in poll() never acknowledges
+        assert replies["mirror_only"] == 0 and replies["requests_from_mirror"] == 0  # nobody polls

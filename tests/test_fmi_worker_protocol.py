@@ -240,7 +240,7 @@ class _FakeMirror(bytearray):
     """The C library's reply mirror as the worker sees it (a writable buffer)."""
 
     # 8-byte words: the worker's seq 0, the library's acknowledgement 8 and polling 9
-    def __init__(self, size: int = 4096) -> None:
+    def __init__(self, size: int = 65536) -> None:
         super().__init__(size)
 
     def word(self, index: int) -> int:
@@ -289,8 +289,8 @@ def test_replier_mirrors_each_reply_and_sends_it_on_the_socket_unless_a_polling_
         replies.send(OK, OK, [], b"")
         assert mirror.word(0) == 3 and _socket_frames(host) == mirror.frame()
         # too large for the mirror: the socket alone, the mirror's seq unchanged
-        replies.send(OK, OK, [], bytes(5000))
-        assert mirror.word(0) == 3 and len(_socket_frames(host)) == 24 + 5000
+        replies.send(OK, OK, [], bytes(40000))
+        assert mirror.word(0) == 3 and len(_socket_frames(host)) == 24 + 40000
     finally:
         host.close()
         worker.close()

@@ -18,11 +18,14 @@
  *   reply    = u32 body_length, u32 seq, i32 status, i32 deferred_status, u32 flags,
  *              u32 log_count, log_count x (i32 status, str category, str message), payload
  *   str      = u32 length, bytes (no terminator)
- * seq numbers the worker's replies (0: its hello). A reply may also come through the
- * reply mirror, a page of memory shared with the worker (x86-64; see the section
- * "the reply mirror"): a polling library then sees it without a system call on either
- * side. A reply the library took from the mirror may still arrive on the socket later;
- * the library drops every frame whose seq it has had.
+ * seq numbers the worker's replies (0: its hello). Where the library and its worker
+ * share a page of memory (x86-64; see "the mirror" below), replies and requests go
+ * through it while the other side polls: no system call on either side. A reply the
+ * library took from the mirror may still arrive on the socket later; the library
+ * drops every reply whose seq it has had. With a mirror, every send of requests on the
+ * socket (a transmission: one request, or a batch and the answered request after it)
+ * starts with an OP_TX frame (u32 tx_seq, u32 length of the transmission that follows),
+ * so that the worker drops a transmission it took from the mirror already.
  * fmi2SetReal and fmi2Get/Set/FreeFMUstate are pipelined: sent with
  * OP_DEFERRED, they get no reply of their own; they wait in the library and go with the
  * next call that needs an answer, packed in one OP_BATCH | OP_DEFERRED request whose
@@ -72,7 +75,7 @@ enum {
     OP_SET_BOOLEAN = 14, OP_GET_BOOLEAN = 15, OP_SET_STRING = 16, OP_GET_STRING = 17,
     OP_DO_STEP = 20, OP_GET_STATUS = 21,
     OP_GET_STATE = 30, OP_SET_STATE = 31, OP_FREE_STATE = 32, OP_SERIALIZE = 33, OP_DESERIALIZE = 34,
-    OP_BATCH = 40,
+    OP_BATCH = 40, OP_TX = 41,
 };
 #define OP_DEFERRED 0x80000000u
 #define PROTOCOL_VERSION 3u
@@ -168,9 +171,10 @@ typedef struct Instance {
     unsigned took_next[2];
     uint64_t last_reply_ns;    /* when the last reply arrived (CLOCK_MONOTONIC) */
     uint32_t reply_seq;        /* seq of the last reply taken (from the socket or the mirror) */
+    uint32_t tx_seq;           /* seq of the last transmission of requests */
     Buf rx;                    /* bytes read from the socket, not yet taken as a reply */
     Buf outbox;                /* pipelined requests not sent yet (flush_outbox) */
-    struct ReplyMirror *mirror; /* the page shared with the worker, or NULL */
+    struct Mirror *mirror; /* the page shared with the worker, or NULL */
     int worker_polls;          /* the last reply said: the worker polls for the next request */
     unsigned char *serial;     /* bytes of the last serialized state */
     size_t serial_len;
@@ -235,32 +239,44 @@ static int write_all(int fd, const void *data, size_t n) {
     return 0;
 }
 
-/* ------------------------------------------------------------ the reply mirror */
-/* A page shared with the worker, into which it writes each reply (when it fits) before
-   it publishes the reply's seq. A library that polls for a reply watches that word: no
-   system call on either side, where a send and a receive on this virtual machine cost
-   10-15 us with the caches that a step has just evicted. The worker sends the reply on
-   the socket as well unless the library, while polling, acknowledged it within a few
-   microseconds, so a library that sleeps in poll() is woken as before. x86-64 only: the
+/* ------------------------------------------------------------------ the mirror */
+/* A page shared with the worker. The reply half: the worker writes each reply (when it
+   fits) before it publishes the reply's seq; a library that polls for a reply watches
+   that word, where a send and a receive on this virtual machine cost 10-15 us with the
+   caches that a step has just evicted. The worker sends the reply on the socket as well
+   unless the library, while polling, acknowledged it within a few microseconds, so a
+   library that sleeps in poll() is woken as before. The request half, the other way
+   round: while the worker polls for requests, the library writes a transmission there
+   (as a seqlock: req_seq is 0 while it is written) and waits a few microseconds for the
+   worker to acknowledge it; otherwise it sends it on the socket too. x86-64 only: the
    worker (Python, which has no fences) relies on stores reaching other CPUs in program
-   order, the frame before its seq. FLAPCOSIM_FMU_MIRROR=0 turns it off. */
+   order, the data before its seq. FLAPCOSIM_FMU_MIRROR=0 turns it off. */
 #define MIRROR_SIZE 65536u
-typedef struct ReplyMirror {
-    uint64_t reply_seq;    /* worker: seq of the reply in frame[], written after the frame */
+#define MIRROR_TAKE_WAIT_NS 50000ull  /* how long the library waits for the worker to take requests */
+typedef struct Mirror {
+    uint64_t reply_seq;    /* worker: seq of the reply in reply[], written after the reply */
     uint64_t pad0[7];      /* the two sides' words on separate cache lines */
     uint64_t host_ack;     /* library: seq of the last reply it took from here */
     uint64_t host_polls;   /* library: 1 while it polls for a reply */
     uint64_t pad1[6];
-    unsigned char frame[MIRROR_SIZE - 128]; /* u32 body_length, body (the wire's reply) */
-} ReplyMirror;
+    unsigned char reply[MIRROR_SIZE / 2 - 128];   /* u32 body_length, body (the wire's reply) */
+    uint64_t req_seq;      /* library: tx_seq of the transmission in request[], 0 while written */
+    uint64_t req_len;      /* library: its length */
+    uint64_t pad2[6];
+    uint64_t req_ack;      /* worker: tx_seq of the last transmission it took */
+    uint64_t worker_polls; /* worker: 1 while it polls for requests */
+    uint64_t pad3[6];
+    unsigned char request[MIRROR_SIZE / 2 - 128]; /* request frames, as on the socket */
+} Mirror;
+_Static_assert(sizeof(Mirror) == MIRROR_SIZE, "the worker's offsets (fmi_worker.py) assume this layout");
 
 /* A new shared page (its descriptor, close-on-exec, >= 10), or -1 where there is none. */
-static int mirror_create(ReplyMirror **out) {
+static int mirror_create(Mirror **out) {
     *out = NULL;
 #if defined(__x86_64__) && defined(SYS_memfd_create)
     const char *off = getenv("FLAPCOSIM_FMU_MIRROR");
     if (off && strcmp(off, "0") == 0) return -1;
-    int fd = (int)syscall(SYS_memfd_create, "flapcosim-fmu-reply-mirror", 1u /* MFD_CLOEXEC */);
+    int fd = (int)syscall(SYS_memfd_create, "flapcosim-fmu-mirror", 1u /* MFD_CLOEXEC */);
     if (fd < 0) return -1;
     int high = fcntl(fd, F_DUPFD_CLOEXEC, 10);  /* clear of the worker's 0-4 in spawn's dup2s */
     close(fd);
@@ -476,10 +492,12 @@ static void mark_fatal(Instance *in, const char *what) {
 }
 
 /* Pipelined requests wait in in->outbox and go with the next answered one, in one
-   send, as one OP_BATCH frame: the worker then reads and dispatches one frame for the
-   lot (a master's trial is set-state, set-real, doStep). The outbox's first 8 bytes are
-   the batch frame's header, its sub-frames follow. */
-#define OUTBOX_MAX 65536u
+   transmission, as one OP_BATCH frame: the worker then reads and dispatches one frame
+   for the lot (a master's trial is set-state, set-real, doStep). The outbox starts with
+   16 bytes for an OP_TX frame (transmit) and 8 for the batch frame's header; its
+   sub-frames follow. At most OUTBOX_MAX bytes wait (a batch then fits the mirror). */
+#define OUTBOX_HEAD 24u
+#define OUTBOX_MAX (MIRROR_SIZE / 2 - 128)
 
 static void put_frame(Buf *b, uint32_t op, const Buf *body) {
     size_t n = body ? body->len : 0;
@@ -488,17 +506,48 @@ static void put_frame(Buf *b, uint32_t op, const Buf *body) {
     if (n) buf_put(b, body->data, n);
 }
 
-/* Send the outbox, then (op, body) unless op is 0: one send. */
+/* Hand `len` bytes of request frames at `data` to the worker: through the mirror while
+   the worker polls and takes them at once, else on the socket, after an OP_TX frame
+   written into the 16 bytes before `data` (which the caller reserves). */
+static int transmit(Instance *in, unsigned char *data, size_t len) {
+    Mirror *m = in->mirror;
+    if (!m) return write_all(in->sock, data, len);
+    uint32_t k = ++in->tx_seq;
+    if (k == 0) k = ++in->tx_seq;  /* 0 marks the request half as being written */
+    if (len <= sizeof m->request && __atomic_load_n(&m->worker_polls, __ATOMIC_ACQUIRE)) {
+        __atomic_store_n(&m->req_seq, 0, __ATOMIC_SEQ_CST);
+        memcpy(m->request, data, len);
+        __atomic_store_n(&m->req_len, (uint64_t)len, __ATOMIC_RELAXED);
+        __atomic_store_n(&m->req_seq, (uint64_t)k, __ATOMIC_SEQ_CST);
+        uint64_t deadline = now_ns() + MIRROR_TAKE_WAIT_NS;
+        for (;;) {
+            if (__atomic_load_n(&m->req_ack, __ATOMIC_ACQUIRE) == k) return 0;
+            if (!__atomic_load_n(&m->worker_polls, __ATOMIC_ACQUIRE)) {  /* it stopped: it acknowledges first */
+                if (__atomic_load_n(&m->req_ack, __ATOMIC_ACQUIRE) == k) return 0;
+                break;
+            }
+            if (now_ns() > deadline) break;
+            cpu_relax();
+        }
+    }
+    uint32_t tx[4] = { 12, OP_TX, k, (uint32_t)len };
+    memcpy(data - sizeof tx, tx, sizeof tx);
+    return write_all(in->sock, data - sizeof tx, len + sizeof tx);
+}
+
+/* Send the outbox, then (op, body) unless op is 0: one transmission. */
 static int flush_outbox(Instance *in, uint32_t op, const Buf *body) {
     Buf *out = &in->outbox;
-    int batch = out->len > 8;
-    if (!batch) out->len = 0;  /* nothing waiting: the request alone */
-    else {
-        uint32_t header[2] = { (uint32_t)(out->len - 4), OP_BATCH | OP_DEFERRED };
-        memcpy(out->data, header, sizeof header);
+    int batch = out->len > OUTBOX_HEAD;
+    if (!batch) {  /* nothing waiting: the request alone */
+        out->len = 0;
+        buf_put(out, (const uint32_t[4]){ 0, 0, 0, 0 }, 16);
+    } else {
+        uint32_t header[2] = { (uint32_t)(out->len - 16 - 4), OP_BATCH | OP_DEFERRED };
+        memcpy(out->data + 16, header, sizeof header);
     }
     if (op) put_frame(out, op, body);
-    int rc = out->failed ? -1 : out->len ? write_all(in->sock, out->data, out->len) : 0;
+    int rc = out->failed ? -1 : out->len > 16 ? transmit(in, out->data + 16, out->len - 16) : 0;
     out->len = 0;
     out->failed = 0;
     return rc;
@@ -512,9 +561,10 @@ static int send_request(Instance *in, uint32_t op, const Buf *body) {
 static int queue_request(Instance *in, uint32_t op, const Buf *body) {
     if (body && body->failed) return -1;
     size_t n = 8 + (body ? body->len : 0);
-    if (in->outbox.len > 8 && in->outbox.len + n > OUTBOX_MAX && flush_outbox(in, 0, NULL) != 0) return -1;
-    if (n > OUTBOX_MAX) return flush_outbox(in, op, body);  /* too large to wait: now, alone */
-    if (in->outbox.len == 0) buf_put(&in->outbox, (const uint32_t[2]){ 0, 0 }, 8);  /* the batch header */
+    if (in->outbox.len > OUTBOX_HEAD && in->outbox.len - 16 + n > OUTBOX_MAX && flush_outbox(in, 0, NULL) != 0)
+        return -1;
+    if (n + 8 > OUTBOX_MAX) return flush_outbox(in, op, body);  /* too large to wait: now, alone */
+    if (in->outbox.len == 0) buf_put(&in->outbox, (const uint32_t[6]){ 0 }, OUTBOX_HEAD);
     put_frame(&in->outbox, op, body);
     return in->outbox.failed ? -1 : 0;
 }
@@ -564,14 +614,14 @@ static int read_reply(Instance *in, Buf *payload, int timeout_ms) {
 /* Take the awaited reply from the mirror; acknowledged at once, so that the worker need
    not send it on the socket too. */
 static int reply_from_mirror(Instance *in, Buf *payload) {
-    ReplyMirror *m = in->mirror;
+    Mirror *m = in->mirror;
     uint32_t n = 0;
-    memcpy(&n, m->frame, 4);
-    if (n < 20 || n > sizeof m->frame - 4) return -1;
+    memcpy(&n, m->reply, 4);
+    if (n < 20 || n > sizeof m->reply - 4) return -1;
     unsigned char local[4096];
     unsigned char *body = n <= sizeof local ? local : malloc(n);
     if (!body) return -1;
-    memcpy(body, m->frame + 4, n);
+    memcpy(body, m->reply + 4, n);
     uint32_t seq = 0;
     memcpy(&seq, body, 4);
     if (seq == in->reply_seq + 1u) __atomic_store_n(&m->host_ack, (uint64_t)seq, __ATOMIC_RELEASE);

@@ -45,6 +45,7 @@ OP_SET_BOOLEAN, OP_GET_BOOLEAN, OP_SET_STRING, OP_GET_STRING = 14, 15, 16, 17
 OP_DO_STEP = 20
 OP_GET_STATE, OP_SET_STATE, OP_FREE_STATE, OP_SERIALIZE, OP_DESERIALIZE = 30, 31, 32, 33, 34
 OP_BATCH = 40  # always with OP_DEFERRED: its body is pipelined requests' frames, run in order
+OP_TX = 41  # with a mirror: starts each transmission on the socket (seq, length of what follows)
 
 INSTANTIATED, INITIALIZATION, STEP, TERMINATED = "instantiated", "initialization", "step", "terminated"
 _MODE_CODES = {INSTANTIATED: 0, INITIALIZATION: 1, STEP: 2, TERMINATED: 3}
@@ -574,17 +575,39 @@ def spin_seconds(environ: dict[str, str] | os._Environ = os.environ) -> float:
     return _SPIN_DEFAULT_US * 1e-6
 
 
+# The page shared with the C library ("the mirror", its layout there), in 8-byte words.
+# The reply half from byte 0: the worker's seq word 0, the library's acknowledgement
+# word 8 and polling word 9, the reply from byte 128. The request half from byte 32768:
+# the library's seq word 0 (0 while it writes) and length word 1, the worker's
+# acknowledgement word 8 and polling word 9, the request frames from byte 128 of it.
+_MIRROR_SEQ, _MIRROR_ACK, _MIRROR_POLLS, _MIRROR_FRAME = 0, 8, 9, 128
+_MIRROR_HALF = 32768
+_REQ_SEQ, _REQ_LEN, _REQ_ACK, _REQ_POLLS = 0, 1, 8, 9
+_REQ_FRAMES = _MIRROR_HALF + 128
+# How long to wait for a polling library to take a mirrored reply before sending it on
+# the socket too (it takes one within a microsecond or two).
+_MIRROR_ACK_WAIT_S = 50e-6
+_TX = struct.Struct("<II")  # OP_TX's body: the transmission's seq, its length
+
+
 class RequestReader:
-    """Request frames from the socket, read in as few system calls as they arrived in.
+    """Request frames from the socket, read in as few system calls as they arrived in,
+    or from the mirror.
 
     After a reply it polls for up to `spin_s` before it blocks, but only while the host's
     last pause after a reply was that short: a request that follows its predecessor's
     reply closely (a master's back-to-back trials) then costs no wake-up of a sleeping
     process, and a worker whose host is busy elsewhere (with another FMU) does not poll
     against it. Waits between pipelined requests of one burst do not count.
+
+    With a mirror (see the C file), it says so in the request half while it polls and
+    watches that half, taking a transmission the library writes there when it is the
+    next one. Each transmission on the socket then starts with an OP_TX frame; one that
+    was taken from the mirror already is dropped. A transmission is taken from the mirror
+    only when everything read from the socket before it has been handed out.
     """
 
-    def __init__(self, sock: socket.socket, spin_s: float) -> None:
+    def __init__(self, sock: socket.socket, spin_s: float, mirror: Any = None) -> None:
         import time
 
         self.sock, self.spin_s = sock, spin_s
@@ -593,57 +616,105 @@ class RequestReader:
         self.clock = time.perf_counter
         self.pause_s = 0.0  # the host's last pause between a reply and its next request
         self.replied = False  # a reply was sent since the last request arrived
+        self.mirror = mirror
+        self.req = memoryview(mirror)[_MIRROR_HALF:_REQ_FRAMES].cast("Q") if mirror is not None else None
+        self.capacity = len(mirror) - _REQ_FRAMES if mirror is not None else 0
+        self.last_tx = 0  # seq of the last transmission taken
+        self.tx_left = 0  # bytes of the socket's current transmission still in or ahead of the buffer
+        self.skip = 0  # bytes still to drop: a transmission taken from the mirror already
 
     def will_poll(self) -> bool:
         """Whether the wait after this reply starts by polling (the host library is told)."""
         return self.spin_s > 0.0 and self.pause_s < self.spin_s
+
+    def _next_tx(self) -> int:
+        return (self.last_tx % 0xFFFFFFFF) + 1  # u32 seqs, 0 left out
+
+    def _take_mirrored(self) -> bool:
+        """The next transmission from the mirror, if it is there and nothing read before it waits."""
+        req, expected = self.req, self._next_tx()
+        if req[_REQ_SEQ] != expected or self.buffer or self.tx_left or self.skip:
+            return False
+        n = req[_REQ_LEN]
+        data = self.mirror[_REQ_FRAMES:_REQ_FRAMES + n] if n <= self.capacity else b""
+        if req[_REQ_SEQ] != expected or not data:
+            return False  # rewritten meanwhile: the library sends it on the socket
+        req[_REQ_ACK] = expected
+        self.last_tx = expected
+        self.buffer += data
+        return True
 
     def _fill(self) -> bool:
         started = self.clock()
         n = -1
         if self.replied and self.will_poll():
             deadline = started + self.spin_s
-            recv_into, chunk, clock = self.sock.recv_into, self.chunk, self.clock
+            recv_into, chunk, clock, req = self.sock.recv_into, self.chunk, self.clock, self.req
+            if req is not None:
+                req[_REQ_POLLS] = 1
+            spins = 0
             while clock() < deadline:
+                if req is not None:
+                    if req[_REQ_SEQ] == self._next_tx() and self._take_mirrored():
+                        n = -2
+                        break
+                    spins += 1
+                    if spins & 31:
+                        continue  # the socket now and then: transmissions that did not fit
                 try:
                     n = recv_into(chunk, 0, socket.MSG_DONTWAIT)  # polling and reading in one call
                     break
                 except BlockingIOError:
                     pass
-        if n < 0:
+            if req is not None:
+                req[_REQ_POLLS] = 0
+                if n == -1 and self._take_mirrored():  # written as polling ended
+                    n = -2
+        if n == -1:
             n = self.sock.recv_into(self.chunk)
         if self.replied:
             self.pause_s, self.replied = self.clock() - started, False
         if n == 0:
             return False
-        self.buffer += memoryview(self.chunk)[:n]
+        if n > 0:
+            self.buffer += memoryview(self.chunk)[:n]
         return True
 
     def next(self) -> tuple[int, bytes] | None:
         """(opcode, body) of the next request; None once the host has gone."""
-        while len(self.buffer) < 8:
+        buffer = self.buffer
+        while True:
+            if self.skip:
+                dropped = min(self.skip, len(buffer))
+                del buffer[:dropped]
+                self.skip -= dropped
+            if not self.skip and len(buffer) >= 8:
+                length, op = _HEADER.unpack_from(buffer)
+                if length < 4:
+                    raise ConnectionResetError("malformed request frame")
+                end = 4 + length
+                if len(buffer) >= end:
+                    if op == OP_TX:
+                        if length != 4 + _TX.size:
+                            raise ConnectionResetError("malformed request frame")
+                        seq, size = _TX.unpack_from(buffer, 8)
+                        del buffer[:end]
+                        if seq == self._next_tx():
+                            self.last_tx, self.tx_left = seq, size
+                        else:
+                            self.skip = size  # taken from the mirror already
+                        continue
+                    body = bytes(buffer[8:end])
+                    del buffer[:end]
+                    if self.tx_left:
+                        self.tx_left = max(0, self.tx_left - end)
+                    return op, body
             if not self._fill():
                 return None
-        length, op = _HEADER.unpack_from(self.buffer)
-        if length < 4:
-            raise ConnectionResetError("malformed request frame")
-        while len(self.buffer) < 4 + length:
-            if not self._fill():
-                return None
-        body = bytes(self.buffer[8:4 + length])
-        del self.buffer[:4 + length]
-        return op, body
 
 
 REPLY_WORKER_POLLS = 1  # reply flag: the worker polls for the next request for a while
 _REPLY_HEAD = struct.Struct("<IIiiII")  # body length, seq, status, deferred status, flags, log count
-# The reply mirror shared with the C library (its layout there): 8-byte words, the
-# worker's seq word 0, the library's acknowledgement word 8 and polling word 9; the
-# frame from byte 128.
-_MIRROR_SEQ, _MIRROR_ACK, _MIRROR_POLLS, _MIRROR_FRAME = 0, 8, 9, 128
-# How long to wait for a polling library to take a mirrored reply before sending it on
-# the socket too (it takes one within a microsecond or two).
-_MIRROR_ACK_WAIT_S = 50e-6
 
 
 class Replier:
@@ -660,7 +731,7 @@ class Replier:
         self.sock, self.seq, self.clock = sock, 0, time.perf_counter
         self.mirror = mirror
         self.words = memoryview(mirror)[:_MIRROR_FRAME].cast("Q") if mirror is not None else None
-        self.capacity = len(mirror) - _MIRROR_FRAME if mirror is not None else 0
+        self.capacity = _MIRROR_HALF - _MIRROR_FRAME if mirror is not None else 0
 
     def send(self, status: int, deferred: int, logs: list[tuple[int, str, str]], payload: bytes,
              flags: int = 0, mirrored: bool = True) -> None:
@@ -804,7 +875,7 @@ def serve(sock: socket.socket, spin_s: float = 0.0, profile: RequestProfile | No
     session = Session()
     replies = Replier(sock, mirror)
     replies.send(OK, OK, [], struct.pack("<I", PROTOCOL_VERSION), mirrored=False)
-    requests = RequestReader(sock, spin_s)
+    requests = RequestReader(sock, spin_s, mirror)
     deferred = OK  # worst status of the pipelined requests since the last reply
     started = 0
     while True:
