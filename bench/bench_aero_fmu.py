@@ -358,7 +358,7 @@ def main() -> int:
                              r["slave_in_process"], f"{r['slave_in_process'] / base:.2%} of a step"))
             rows_out += [
                 ("one round trip to the worker process (getInteger)", r["rtt"], f"{r['rtt'] / base:.3%}"),
-                ("set-state + set(12) + get(6) alone (pipelined: no round trip)", r["wrap"], f"{r['wrap'] / base:.3%}"),
+                ("set-state + set(12) + get(6) alone (one round trip, for the get)", r["wrap"], f"{r['wrap'] / base:.3%}"),
                 ("get-state + free, once per step (pipelined)", r["getfree"], f"{r['getfree'] / base:.3%}"),
                 ("trial step, transport NOT cached", r["cold"],
                  f"{r['cold'] / base:.3f}  (best {r['cold_min']:.0f} us)"),

@@ -2,13 +2,15 @@
 
 Started by fmi2Instantiate as `<resources>/flapcosim_runtime/bin/python3 -m
 flapcosim.slaves.fmi_worker 3 [4]`, with the socket to the host on fd 3 and, on x86-64,
-the library's reply mirror (a shared page, see Replier) on fd 4. It answers each
-request with a status and the slave's log messages, except the pipelined ones (flag
-OP_DEFERRED: set-real, get-, set- and free-state), whose statuses and messages go with
-the next reply (wire format in the C file). After a reply it polls the socket for a
-short while before it blocks, while its host's pauses are that short
-(FLAPCOSIM_FMU_SPIN_US, as in the C library; RequestReader), so that a request that
-follows a reply closely does not pay for waking a sleeping process.
+the page of memory it shares with the library ("the mirror", see the C file) on fd 4.
+It answers each request with a status and the slave's log messages, except the
+pipelined ones (flag OP_DEFERRED: set-real, get-, set- and free-state, which the library
+sends batched in one OP_BATCH request), whose statuses and messages go with the next
+reply (wire format in the C file). After a reply it polls for a short while before it
+blocks, while its host's pauses are that short (FLAPCOSIM_FMU_SPIN_US, as in the C
+library; RequestReader), so that a request that follows a reply closely does not pay
+for waking a sleeping process; while it polls, requests and replies pass through the
+mirror without a system call (RequestReader, Replier).
 
 The FMI 2.0 co-simulation semantics live here, the same for every slave:
 - modes: instantiated -> initialization -> step -> terminated; a call that is illegal
@@ -652,10 +654,10 @@ class RequestReader:
             recv_into, chunk, clock, req = self.sock.recv_into, self.chunk, self.clock, self.req
             if req is not None:
                 req[_REQ_POLLS] = 1
-            spins = 0
+            spins, expected = 0, self._next_tx()
             while clock() < deadline:
                 if req is not None:
-                    if req[_REQ_SEQ] == self._next_tx() and self._take_mirrored():
+                    if req[_REQ_SEQ] == expected and self._take_mirrored():
                         n = -2
                         break
                     spins += 1
@@ -893,8 +895,9 @@ def serve(sock: socket.socket, spin_s: float = 0.0, profile: RequestProfile | No
                 status, _ = handle(session, sub_op & ~OP_DEFERRED, sub_body)
                 deferred = max(deferred, status)  # its messages stay queued for the next reply
                 if profile is not None:
-                    profile.record(sub_op, started, profile.clock(), session.slave)
-                    started = profile.clock()
+                    now = profile.clock()
+                    profile.record(sub_op, started, now, session.slave)
+                    started = now
             continue
         status, payload = handle(session, op & ~OP_DEFERRED, body)
         if op & OP_DEFERRED:
