@@ -629,6 +629,11 @@ class RequestReader:
         """Whether the wait after this reply starts by polling (the host library is told)."""
         return self.spin_s > 0.0 and self.pause_s < self.spin_s
 
+    def announce_polling(self) -> None:
+        """Tell the library that the wait after this reply starts by polling the mirror."""
+        if self.req is not None:
+            self.req[_REQ_POLLS] = 1
+
     def _next_tx(self) -> int:
         return (self.last_tx % 0xFFFFFFFF) + 1  # u32 seqs, 0 left out
 
@@ -653,7 +658,7 @@ class RequestReader:
             deadline = started + self.spin_s
             recv_into, chunk, clock, req = self.sock.recv_into, self.chunk, self.clock, self.req
             if req is not None:
-                req[_REQ_POLLS] = 1
+                req[_REQ_POLLS] = 1  # (announced with the reply already)
             spins, expected = 0, self._next_tx()
             while clock() < deadline:
                 if req is not None:
@@ -815,20 +820,61 @@ def handle(session: Session, op: int, body: bytes) -> tuple[int, bytes]:
         payload = handler(session, _Frame(body))
         if slave is session.slave and len(session.pending_logs) == ours_from and len(slave.log_queue) == slave_from:
             return OK, payload  # the usual case: no message queued
-    except SlaveReportedError:
-        status = ERROR
-    except FmiCallError as exc:
-        session.log(ERROR, str(exc))
-        status = ERROR
     except Exception as exc:  # noqa: BLE001 - a slave's exception is an error of that call
-        session.log(ERROR, f"{_describe(exc)}\n{''.join(traceback.format_tb(exc.__traceback__)[-3:])}")
+        _report(session, exc)
         status = ERROR
-    slave_queue = session.slave.log_queue if session.slave is not None else ()
-    if len(session.pending_logs) > ours_from or len(slave_queue) > slave_from:
-        worst = max([s for s, _, _ in session.pending_logs[ours_from:]]
-                    + [int(m.status) for m in list(slave_queue)[slave_from:]], default=OK)
-        status = max(status, min(worst, ERROR))  # a slave that logged an error without raising fails the call
+    status = max(status, _worst_since(session, ours_from, slave_from))
     return status, (payload if status < ERROR else b"")
+
+
+def run_batch(session: Session, body: bytes, profile: RequestProfile | None, started: int) -> int:
+    """Run the pipelined requests of an OP_BATCH request in order, as handle() would one by
+    one; their worst status. Their messages go with the next reply, so they are counted
+    once for the whole batch."""
+    slave = session.slave
+    ours_from = len(session.pending_logs)
+    slave_from = len(slave.log_queue) if slave is not None else 0
+    worst = OK
+    for op, sub_body in batch_requests(body):
+        handler = _DISPATCH.get(op & ~OP_DEFERRED)
+        try:
+            if handler is None:
+                raise FmiCallError(f"unknown request {op & ~OP_DEFERRED}")
+            if session.slave is None:
+                raise FmiCallError("the instance was not instantiated")
+            handler(session, _Frame(sub_body))
+        except Exception as exc:  # noqa: BLE001 - as in handle()
+            _report(session, exc)
+            worst = ERROR
+        if profile is not None:
+            now = profile.clock()
+            profile.record(op, started, now, session.slave)
+            started = now
+    if slave is not None and slave is session.slave and len(session.pending_logs) == ours_from \
+            and len(slave.log_queue) == slave_from:
+        return worst
+    return max(worst, _worst_since(session, ours_from, slave_from))
+
+
+def _report(session: Session, exc: BaseException) -> None:
+    """Queue the message of a request's failure (a slave that reported it itself: none)."""
+    if isinstance(exc, SlaveReportedError):
+        return
+    if isinstance(exc, FmiCallError):
+        session.log(ERROR, str(exc))
+    else:
+        session.log(ERROR, f"{_describe(exc)}\n{''.join(traceback.format_tb(exc.__traceback__)[-3:])}")
+
+
+def _worst_since(session: Session, ours_from: int, slave_from: int) -> int:
+    """The worst status among the messages queued since the marks, at most ERROR: a slave
+    that logged an error without raising fails the call."""
+    slave_queue = session.slave.log_queue if session.slave is not None else ()
+    if len(session.pending_logs) <= ours_from and len(slave_queue) <= slave_from:
+        return OK
+    worst = max([s for s, _, _ in session.pending_logs[ours_from:]]
+                + [int(m.status) for m in list(slave_queue)[slave_from:]], default=OK)
+    return min(worst, ERROR)
 
 
 class RequestProfile:
@@ -891,13 +937,7 @@ def serve(sock: socket.socket, spin_s: float = 0.0, profile: RequestProfile | No
             replies.send(OK, OK, [], b"", mirrored=False)  # the library reads it with a timeout
             return 0
         if op == OP_BATCH | OP_DEFERRED:
-            for sub_op, sub_body in batch_requests(body):
-                status, _ = handle(session, sub_op & ~OP_DEFERRED, sub_body)
-                deferred = max(deferred, status)  # its messages stay queued for the next reply
-                if profile is not None:
-                    now = profile.clock()
-                    profile.record(sub_op, started, now, session.slave)
-                    started = now
+            deferred = max(deferred, run_batch(session, body, profile, started))  # messages stay queued
             continue
         status, payload = handle(session, op & ~OP_DEFERRED, body)
         if op & OP_DEFERRED:
@@ -909,7 +949,10 @@ def serve(sock: socket.socket, spin_s: float = 0.0, profile: RequestProfile | No
         if logs and not session.logging_on:
             logs = [entry for entry in logs if entry[0] != OK]
         answered = profile.clock() if profile is not None else 0
-        replies.send(status, deferred, logs, payload, REPLY_WORKER_POLLS if requests.will_poll() else 0)
+        polls = requests.will_poll()
+        if polls:
+            requests.announce_polling()  # before the reply: the library's next request may follow at once
+        replies.send(status, deferred, logs, payload, REPLY_WORKER_POLLS if polls else 0)
         requests.replied = True
         deferred = OK
         if profile is not None:  # after the reply: the host need not wait for it
