@@ -101,7 +101,7 @@ class _FakeSlave:
 
 def _session() -> w.Session:
     session = w.Session()
-    session.slave = _FakeSlave()
+    session._bind_slave(_FakeSlave())  # noqa: SLF001
     session.mode = w.STEP
     return session
 

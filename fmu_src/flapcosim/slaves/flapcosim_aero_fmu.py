@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import math
+import operator
 import sys
 import time
 import traceback
@@ -59,6 +60,7 @@ COEFFICIENT_NAMES = ("CL", "CD", "CY", "Cl", "Cm", "Cn")
 VR_COEFFICIENTS = slice(18, 24)
 VR_CIRCULATION = 24
 _PUBLISHED = slice(VR_LOAD.start, VR_COEFFICIENTS.stop)  # what a step sets: load, coefficients
+_coefficients_in_order = operator.itemgetter(*COEFFICIENT_NAMES)
 VR_REFERENCE = slice(25, 28)
 VR_DT = 28
 N_REAL = 29
@@ -376,19 +378,18 @@ class FlapcosimAero(Fmi2Slave):
     def _publish(self, snapshot: Any, load: Any) -> None:
         """Make `snapshot` current and its load the outputs."""
         self._snapshot = snapshot
-        coefficients = load.coefficients
         self._real[_PUBLISHED] = [*load.force_earth.tolist(), *load.moment_earth.tolist(),
-                                  *[coefficients[name] for name in COEFFICIENT_NAMES]]
+                                  *_coefficients_in_order(load.coefficients)]
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._snapshot is None:
             return self._fail(self._init_error or "doStep before a successful exitInitializationMode")
         dt = self._model.dt
-        if abs(step_size - dt) > _DT_RTOL * dt:
+        if step_size != dt and abs(step_size - dt) > _DT_RTOL * dt:
             return self._fail(f"doStep at t = {current_time!r}: communication step size {step_size!r} s "
                               f"differs from the FMU's fixed dt = {dt!r} s (parameter 'dt')")
         t_snapshot = float(self._snapshot.t)
-        if abs(current_time - t_snapshot) > _TIME_RTOL * dt:
+        if current_time != t_snapshot and abs(current_time - t_snapshot) > _TIME_RTOL * dt:
             return self._fail(f"doStep at t = {current_time!r}: the FMU state is at t = {t_snapshot!r}; "
                               "restore the snapshot of that time first (fmi2SetFMUstate)")
         try:

@@ -73,38 +73,49 @@ class SlaveReportedError(FmiCallError):
 _STEP_ARGS = struct.Struct("<ddI")  # doStep: currentCommunicationPoint, h, noSetFMUStatePriorToCurrentPoint
 
 
+_U32, _U64, _F64 = struct.Struct("<I"), struct.Struct("<Q"), struct.Struct("<d")
+_ARRAYS: dict[tuple[str, int], struct.Struct] = {}  # (item format, count) -> its Struct
+
+
 class _Frame:
     """Bounds-checked reader of one request body."""
 
     def __init__(self, data: bytes) -> None:
         self.data, self.pos = data, 0
 
-    def take(self, n: int) -> bytes:
-        if n < 0 or self.pos + n > len(self.data):
+    def _at(self, n: int) -> int:
+        """The position of the next `n` bytes, which are then taken."""
+        pos = self.pos
+        if n < 0 or pos + n > len(self.data):
             raise FmiCallError("malformed request from the FMU library")
-        out = self.data[self.pos:self.pos + n]
-        self.pos += n
-        return out
+        self.pos = pos + n
+        return pos
+
+    def take(self, n: int) -> bytes:
+        pos = self._at(n)
+        return self.data[pos:pos + n]
 
     def u32(self) -> int:
-        return struct.unpack("<I", self.take(4))[0]
+        return _U32.unpack_from(self.data, self._at(4))[0]
 
     def u64(self) -> int:
-        return struct.unpack("<Q", self.take(8))[0]
+        return _U64.unpack_from(self.data, self._at(8))[0]
 
     def f64(self) -> float:
-        return struct.unpack("<d", self.take(8))[0]
+        return _F64.unpack_from(self.data, self._at(8))[0]
 
     def str(self) -> str:
         return self.take(self.u32()).decode("utf-8", errors="replace")
 
     def array(self, fmt: str, n: int) -> tuple:
-        size = n * struct.calcsize(fmt)
-        if self.pos + size > len(self.data):  # checked before a format of n items is built
-            raise FmiCallError("malformed request from the FMU library")
-        out = struct.unpack_from(f"<{n}{fmt}", self.data, self.pos)  # struct caches the format
-        self.pos += size
-        return out
+        layout = _ARRAYS.get((fmt, n))
+        if layout is None:
+            if n < 0 or n * struct.calcsize(fmt) > len(self.data):  # checked before a format of n items is built
+                raise FmiCallError("malformed request from the FMU library")
+            layout = struct.Struct(f"<{n}{fmt}")
+            if len(_ARRAYS) < 256:
+                _ARRAYS[(fmt, n)] = layout
+        return layout.unpack_from(self.data, self._at(layout.size))
 
 
 def _pack_str(text: str) -> bytes:
@@ -195,6 +206,7 @@ class Session:
         # the doStep reply's outputs as bytes.
         self.set_real_bytes: Callable[[tuple, memoryview], bool] | None = None
         self.real_output_bytes: Callable[[list[int]], bytes] | None = None
+        self.fmi_step_size: Callable[[], float] | None = None  # the slave's fixed step size, if it says
         self.settable_before_init: set[int] = set()
         self.settable_after_init: set[int] = set()
         self.pending_logs: list[tuple[int, str, str]] = []
@@ -238,8 +250,8 @@ class Session:
             raise FmiCallError(f"{call} is not allowed in {self.mode} mode (allowed in: {', '.join(allowed)})")
 
     def step_size(self) -> float:
-        getter = getattr(self.slave, "fmi_step_size", None)
-        if callable(getter):
+        getter = self.fmi_step_size
+        if getter is not None:
             return float(getter())
         experiment = getattr(self.slave, "default_experiment", None)
         return float(getattr(experiment, "step_size", math.nan) or math.nan)
@@ -309,8 +321,9 @@ class Session:
 
     def _bind_slave(self, slave: Any) -> None:
         self.slave = slave
-        hooks = [getattr(slave, name, None) for name in ("fmi_set_real_bytes", "fmi_real_output_bytes")]
-        self.set_real_bytes, self.real_output_bytes = (hook if callable(hook) else None for hook in hooks)
+        hooks = [getattr(slave, name, None) for name in ("fmi_set_real_bytes", "fmi_real_output_bytes", "fmi_step_size")]
+        self.set_real_bytes, self.real_output_bytes, self.fmi_step_size = (
+            hook if callable(hook) else None for hook in hooks)
 
     def setup(self, f: _Frame) -> bytes:
         self.require((INSTANTIATED,), "fmi2SetupExperiment")
