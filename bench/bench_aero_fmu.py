@@ -340,7 +340,7 @@ def main() -> int:
                 ("blocked: trial cycle from fmpy, all repeats in a row", r["blocked_fmu"],
                  f"{r['blocked_fmu'] / r['blocked_inproc']:.3f} of the blocked in-process step"),
                 ("  the worker's core step in it", r["worker_core"], f"{r['worker_core'] / r['blocked_inproc']:.3f}"),
-                ("  its FMI layer (TARGET: within 2% of the in-process step)", r["blocked_layer"],
+                ("  its FMI layer (fmpy's own Python between the calls included)", r["blocked_layer"],
                  f"{r['blocked_layer'] / base:.2%} of a step (10th percentile {r['blocked_layer_p10']:.0f} us)"),
             ]
             for key, _, label in C_HOST_VARIANTS:
@@ -351,7 +351,8 @@ def main() -> int:
                 layers = sorted(c["layer"] for c in runs)
                 rows_out.append((f"{label} ({len(runs)} runs, median)", statistics.median(c["cycle"] for c in runs),
                                  f"core step in it {statistics.median(c['core'] for c in runs):.0f} us"))
-                rows_out.append(("  its FMI layer (median of the runs' medians)", statistics.median(layers),
+                target = " (TARGET: within 2% of the in-process step)" if key == "c_host" else ""
+                rows_out.append((f"  its FMI layer, median of the runs' medians{target}", statistics.median(layers),
                                  f"{statistics.median(layers) / base:.2%} of a step (runs {layers[0]:.0f}-{layers[-1]:.0f} us, "
                                  f"{layers[0] / base:.2%}-{layers[-1] / base:.2%})"))
             rows_out.append(("for scale: the slave's own calls in this process, minus the bare step",
