@@ -179,15 +179,14 @@ def test_every_reply_arrives_once_and_in_order(tiny_fmu, tmp_path, name, env):
                           text=True, timeout=300)
     assert done.returncode == 0 and "host ok" in done.stdout, done.stdout + done.stderr
     replies = json.loads(counts.read_text())
-    print(name, replies)
     x86 = platform.machine() in ("x86_64", "AMD64")
     if name == "mirror" and x86:
-        assert replies["mirror_only"] > 300  # the polling library took most replies from the mirror
-        assert replies["requests_from_mirror"] > 300  # and the polling worker most requests
+        assert replies["mirror_only"] > 300, replies  # the polling library took most replies from the mirror
+        assert replies["requests_from_mirror"] > 300, replies  # and the polling worker most requests
     elif name == "mirror, every reply also on the socket" and x86:
-        assert replies["mirror_only"] == 0 and replies["mirrored_and_socket"] > 400
-        assert replies["late"] > 50 and replies["requests_from_mirror"] > 100
+        assert replies["mirror_only"] == 0 and replies["mirrored_and_socket"] > 400, replies
+        assert replies["late"] > 50 and replies["requests_from_mirror"] > 100, replies
     elif name == "no mirror":
         assert replies == {"mirror_only": 0, "mirrored_and_socket": 0, "requests_from_mirror": 0, "late": 0}
     elif name == "no polling":
-        assert replies["mirror_only"] == 0 and replies["requests_from_mirror"] == 0  # nobody polls
+        assert replies["mirror_only"] == 0 and replies["requests_from_mirror"] == 0, replies  # nobody polls
