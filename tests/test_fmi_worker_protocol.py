@@ -186,29 +186,45 @@ def _read_reply(sock: socket.socket, seqs: list[int] | None = None) -> tuple[int
     return status, deferred, flags, messages, body[pos:]
 
 
-def test_the_loop_answers_only_answered_calls_and_carries_deferred_failures(tmp_path, monkeypatch):
+def _serve_tiny(tmp_path, monkeypatch, profile: w.RequestProfile | None = None
+                ) -> tuple[socket.socket, socket.socket, threading.Thread, list]:
+    """The worker's loop on a thread, serving the tiny slave, instantiated and initialized:
+    (host's socket, worker's socket, the thread, the seqs of the replies read so far)."""
     resources = tmp_path / "resources"
     resources.mkdir()
     (resources / "tiny_worker_slave.py").write_text(_TINY_SLAVE)
     (resources / "slavemodule.txt").write_text("tiny_worker_slave")
-    profile_dir = tmp_path / "profiles"
-    profile_dir.mkdir()
     monkeypatch.setattr(sys, "path", list(sys.path))  # the worker puts resources/ on it
     host, worker = socket.socketpair()
-    profile = w.RequestProfile(str(profile_dir))
-    loop = threading.Thread(target=w.serve, args=(worker, 0.0, profile), daemon=True)
+    ended: list[BaseException] = []
+
+    def serve() -> None:
+        try:
+            w.serve(worker, 0.0, profile)
+        except ConnectionResetError as exc:  # what main() turns into the worker's exit
+            ended.append(exc)
+
+    loop = threading.Thread(target=serve, daemon=True)
     loop.start()
+    loop.ended = ended  # type: ignore[attr-defined]
     seqs: list[int] = []
+    status, deferred, _, _, payload = _read_reply(host, seqs)  # hello
+    assert (status, deferred, payload) == (OK, OK, struct.pack("<I", w.PROTOCOL_VERSION))
+    host.sendall(frame(w.OP_INSTANTIATE, pack_str("tiny") + pack_str("guid") + pack_str(str(resources))
+                       + pack_str("TinySlave") + struct.pack("<II", 0, 0)))
+    host.sendall(frame(w.OP_SETUP, struct.pack("<IddId", 0, 0.0, 0.0, 0, 0.0)))
+    host.sendall(frame(w.OP_ENTER_INIT))
+    host.sendall(frame(w.OP_EXIT_INIT))
+    assert [_read_reply(host, seqs)[0] for _ in range(4)] == [OK] * 4
+    return host, worker, loop, seqs
+
+
+def test_the_loop_answers_only_answered_calls_and_carries_deferred_failures(tmp_path, monkeypatch):
+    profile_dir = tmp_path / "profiles"
+    profile_dir.mkdir()
+    profile = w.RequestProfile(str(profile_dir))
+    host, worker, loop, seqs = _serve_tiny(tmp_path, monkeypatch, profile)
     try:
-        status, deferred, _, _, payload = _read_reply(host, seqs)  # hello
-        assert (status, deferred, payload) == (OK, OK, struct.pack("<I", w.PROTOCOL_VERSION))
-        host.sendall(frame(w.OP_INSTANTIATE, pack_str("tiny") + pack_str("guid") + pack_str(str(resources))
-                           + pack_str("TinySlave") + struct.pack("<II", 0, 0)))
-        assert _read_reply(host, seqs)[0] == OK
-        host.sendall(frame(w.OP_SETUP, struct.pack("<IddId", 0, 0.0, 0.0, 0, 0.0)))
-        host.sendall(frame(w.OP_ENTER_INIT))
-        host.sendall(frame(w.OP_EXIT_INIT))
-        assert [_read_reply(host, seqs)[0] for _ in range(3)] == [OK, OK, OK]
         # two pipelined calls, the second refused (output y is not settable): no replies of their own
         host.sendall(frame(w.OP_SET_REAL | w.OP_DEFERRED, struct.pack("<IId", 1, 0, 3.0)))
         host.sendall(frame(w.OP_SET_REAL | w.OP_DEFERRED, struct.pack("<IId", 1, 1, 9.0)))
@@ -294,35 +310,6 @@ def test_replier_mirrors_each_reply_and_sends_it_on_the_socket_unless_a_polling_
     finally:
         host.close()
         worker.close()
-
-
-def _serve_tiny(tmp_path, monkeypatch) -> tuple[socket.socket, socket.socket, threading.Thread, list]:
-    resources = tmp_path / "resources"
-    resources.mkdir()
-    (resources / "tiny_worker_slave.py").write_text(_TINY_SLAVE)
-    (resources / "slavemodule.txt").write_text("tiny_worker_slave")
-    monkeypatch.setattr(sys, "path", list(sys.path))  # the worker puts resources/ on it
-    host, worker = socket.socketpair()
-    ended: list[BaseException] = []
-
-    def serve() -> None:
-        try:
-            w.serve(worker, 0.0)
-        except ConnectionResetError as exc:  # what main() turns into the worker's exit
-            ended.append(exc)
-
-    loop = threading.Thread(target=serve, daemon=True)
-    loop.start()
-    loop.ended = ended  # type: ignore[attr-defined]
-    seqs: list[int] = []
-    _read_reply(host, seqs)  # hello
-    host.sendall(frame(w.OP_INSTANTIATE, pack_str("tiny") + pack_str("guid") + pack_str(str(resources))
-                       + pack_str("TinySlave") + struct.pack("<II", 0, 0)))
-    host.sendall(frame(w.OP_SETUP, struct.pack("<IddId", 0, 0.0, 0.0, 0, 0.0)))
-    host.sendall(frame(w.OP_ENTER_INIT))
-    host.sendall(frame(w.OP_EXIT_INIT))
-    assert [_read_reply(host, seqs)[0] for _ in range(4)] == [OK] * 4
-    return host, worker, loop, seqs
 
 
 def test_a_batch_runs_its_pipelined_requests_in_order_and_its_failures_go_with_the_next_reply(tmp_path, monkeypatch):
