@@ -174,7 +174,7 @@ typedef struct Instance {
     uint32_t tx_seq;           /* seq of the last transmission of requests */
     Buf rx;                    /* bytes read from the socket, not yet taken as a reply */
     Buf outbox;                /* pipelined requests not sent yet (flush_outbox) */
-    struct Mirror *mirror; /* the page shared with the worker, or NULL */
+    struct Mirror *mirror;     /* the page shared with the worker, or NULL */
     int worker_polls;          /* the last reply said: the worker polls for the next request */
     unsigned char *serial;     /* bytes of the last serialized state */
     size_t serial_len;
@@ -291,14 +291,25 @@ static int mirror_create(Mirror **out) {
 #endif
 }
 
-static int mirror_has(const Instance *in, uint32_t seq) {
-    return in->mirror && (uint32_t)__atomic_load_n(&in->mirror->reply_seq, __ATOMIC_ACQUIRE) == seq;
+/* Whether reply `seq` is in the mirror; if it is, it is acknowledged at once (the worker
+   then need not send it on the socket too; it writes the mirror again only after the
+   next request). */
+static int mirror_taken(Instance *in, uint32_t seq) {
+    if (!in->mirror || (uint32_t)__atomic_load_n(&in->mirror->reply_seq, __ATOMIC_ACQUIRE) != seq) return 0;
+    __atomic_store_n(&in->mirror->host_ack, (uint64_t)seq, __ATOMIC_SEQ_CST);
+    return 1;
 }
 
 /* ------------------------------------------------------- replies from the socket */
 static void rx_consume(Instance *in, size_t n) {
     memmove(in->rx.data, in->rx.data + n, in->rx.len - n);
     in->rx.len -= n;
+}
+
+/* How many more bytes the reply at the front of in->rx needs, as far as rx_front knows
+   (`body_len` 0: its length is not there yet). */
+static size_t rx_missing(const Instance *in, uint32_t body_len) {
+    return body_len ? 4 + (size_t)body_len - in->rx.len : 8 - in->rx.len;
 }
 
 /* Bytes from the socket into in->rx, room for at least `want`. nonblock: only what is
@@ -350,7 +361,7 @@ static int rx_pump(Instance *in) {
         uint32_t n = 0;
         int f = rx_front(in, &n);
         if (f != 0) return f;
-        int r = rx_read(in, 4 + (size_t)n - (n ? in->rx.len : 0), -1, 1);
+        int r = rx_read(in, rx_missing(in, n), -1, 1);
         if (r <= 0) return r;
     }
 }
@@ -409,7 +420,7 @@ static inline void cpu_relax(void) {
 static int await_reply(Instance *in, int slot, uint64_t sent_ns) {
     uint32_t expected = in->reply_seq + 1u;
     if (rx_pump(in) != 0) return 0;
-    if (mirror_has(in, expected)) return 1;
+    if (mirror_taken(in, expected)) return 1;
     uint64_t awake = 0, budget = spin_budget_ns(&awake);
     if (budget == 0) return 0;
     struct pollfd pfd = { in->sock, POLLIN, 0 };
@@ -426,7 +437,7 @@ static int await_reply(Instance *in, int slot, uint64_t sent_ns) {
             struct timespec ts = { (time_t)((wake_at - t) / 1000000000ull), (long)((wake_at - t) % 1000000000ull) };
             int r = ppoll(&pfd, 1, &ts, NULL);
             if (r == 0) break;
-            if (mirror_has(in, expected)) return 1;
+            if (mirror_taken(in, expected)) return 1;
             if (r < 0 && errno != EINTR) return 0;
             if (r > 0 && rx_pump(in) != 0) return 0;
             /* woken by a reply that the mirror gave already: sleep on */
@@ -436,21 +447,20 @@ static int await_reply(Instance *in, int slot, uint64_t sent_ns) {
     int got = 0;
     if (in->mirror) __atomic_store_n(&in->mirror->host_polls, 1, __ATOMIC_SEQ_CST);
     for (unsigned spins = 0;; spins++) {
-        if (mirror_has(in, expected)) { got = 1; break; }
+        if (mirror_taken(in, expected)) { got = 1; break; }  /* acknowledged while still polling */
         /* the socket: a reply too large for the mirror, or the worker's end */
         if ((!in->mirror || (spins & 7u) == 0) && poll(&pfd, 1, 0) != 0) {
-            if (mirror_has(in, expected)) { got = 1; break; }
+            if (mirror_taken(in, expected)) { got = 1; break; }
             if (rx_pump(in) != 0) break;
         }
         if (now_ns() > deadline) break;
         for (int k = 0; k < 8; k++) cpu_relax();
     }
     if (in->mirror) {
-        /* The acknowledgement before the end of polling: a worker that sees polling end
-           and no acknowledgement sends the reply on the socket as well. */
-        if (got) __atomic_store_n(&in->mirror->host_ack, (uint64_t)expected, __ATOMIC_SEQ_CST);
+        /* After any acknowledgement: a worker that sees polling end and no acknowledgement
+           sends the reply on the socket as well. */
         __atomic_store_n(&in->mirror->host_polls, 0, __ATOMIC_SEQ_CST);
-        if (!got && mirror_has(in, expected)) got = 1;  /* published as polling ended */
+        if (!got && mirror_taken(in, expected)) got = 1;  /* published as polling ended */
     }
     return got;
 }
@@ -604,15 +614,14 @@ static int read_reply(Instance *in, Buf *payload, int timeout_ms) {
         int f = rx_front(in, &n);
         if (f < 0) return -1;
         if (f == 1) break;
-        if (rx_read(in, 4 + (size_t)n - (n ? in->rx.len : 0), timeout_ms, 0) != 1) return -1;
+        if (rx_read(in, rx_missing(in, n), timeout_ms, 0) != 1) return -1;
     }
     int s = parse_reply(in, in->rx.data + 4, n, payload);
     rx_consume(in, 4 + (size_t)n);
     return s;
 }
 
-/* Take the awaited reply from the mirror; acknowledged at once, so that the worker need
-   not send it on the socket too. */
+/* Take the awaited reply from the mirror (await_reply acknowledged it). */
 static int reply_from_mirror(Instance *in, Buf *payload) {
     Mirror *m = in->mirror;
     uint32_t n = 0;
@@ -622,9 +631,6 @@ static int reply_from_mirror(Instance *in, Buf *payload) {
     unsigned char *body = n <= sizeof local ? local : malloc(n);
     if (!body) return -1;
     memcpy(body, m->reply + 4, n);
-    uint32_t seq = 0;
-    memcpy(&seq, body, 4);
-    if (seq == in->reply_seq + 1u) __atomic_store_n(&m->host_ack, (uint64_t)seq, __ATOMIC_RELEASE);
     int s = parse_reply(in, body, n, payload);
     if (body != local) free(body);
     return s;

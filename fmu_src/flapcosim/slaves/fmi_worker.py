@@ -639,13 +639,17 @@ class RequestReader:
         self.skip = 0  # bytes still to drop: a transmission taken from the mirror already
 
     def will_poll(self) -> bool:
-        """Whether the wait after this reply starts by polling (the host library is told)."""
+        """Whether the wait after the next reply starts by polling."""
         return self.spin_s > 0.0 and self.pause_s < self.spin_s
 
-    def announce_polling(self) -> None:
-        """Tell the library that the wait after this reply starts by polling the mirror."""
-        if self.req is not None:
+    def poll_after_reply(self) -> bool:
+        """Called before a reply goes out: whether the wait after it starts by polling (the
+        reply tells the library so). If it does, the mirror says so at once, so that the
+        library's next request, which may follow the reply at once, is written there."""
+        polls = self.will_poll()
+        if polls and self.req is not None:
             self.req[_REQ_POLLS] = 1
+        return polls
 
     def _next_tx(self) -> int:
         return (self.last_tx % 0xFFFFFFFF) + 1  # u32 seqs, 0 left out
@@ -670,9 +674,7 @@ class RequestReader:
         if self.replied and self.will_poll():
             deadline = started + self.spin_s
             recv_into, chunk, clock, req = self.sock.recv_into, self.chunk, self.clock, self.req
-            if req is not None:
-                req[_REQ_POLLS] = 1  # (announced with the reply already)
-            spins, expected = 0, self._next_tx()
+            spins, expected = 0, self._next_tx()  # req's polling word: set by poll_after_reply()
             while clock() < deadline:
                 if req is not None:
                     if req[_REQ_SEQ] == expected and self._take_mirrored():
@@ -817,20 +819,25 @@ def batch_requests(body: bytes) -> Iterator[tuple[int, bytes]]:
         pos = end
 
 
+def _dispatch(session: Session, op: int, body: bytes) -> bytes:
+    """Call the handler of request `op` (without OP_DEFERRED); raises as it does."""
+    handler = _DISPATCH.get(op)
+    if handler is None:
+        raise FmiCallError(f"unknown request {op}")
+    if session.slave is None and op != OP_INSTANTIATE:
+        raise FmiCallError("the instance was not instantiated")
+    return handler(session, _Frame(body))
+
+
 def handle(session: Session, op: int, body: bytes) -> tuple[int, bytes]:
     """Run one request: (status, payload); messages are queued in the session."""
-    handler = _DISPATCH.get(op)
     payload, status = b"", OK
     slave = session.slave
     # Messages queued before this request belong to pipelined ones (reported as such).
     ours_from = len(session.pending_logs)
     slave_from = session.slave_log_mark = len(slave.log_queue) if slave is not None else 0
     try:
-        if handler is None:
-            raise FmiCallError(f"unknown request {op}")
-        if slave is None and op != OP_INSTANTIATE:
-            raise FmiCallError("the instance was not instantiated")
-        payload = handler(session, _Frame(body))
+        payload = _dispatch(session, op, body)
         if slave is session.slave and len(session.pending_logs) == ours_from and len(slave.log_queue) == slave_from:
             return OK, payload  # the usual case: no message queued
     except Exception as exc:  # noqa: BLE001 - a slave's exception is an error of that call
@@ -849,13 +856,8 @@ def run_batch(session: Session, body: bytes, profile: RequestProfile | None, sta
     slave_from = len(slave.log_queue) if slave is not None else 0
     worst = OK
     for op, sub_body in batch_requests(body):
-        handler = _DISPATCH.get(op & ~OP_DEFERRED)
         try:
-            if handler is None:
-                raise FmiCallError(f"unknown request {op & ~OP_DEFERRED}")
-            if session.slave is None:
-                raise FmiCallError("the instance was not instantiated")
-            handler(session, _Frame(sub_body))
+            _dispatch(session, op & ~OP_DEFERRED, sub_body)
         except Exception as exc:  # noqa: BLE001 - as in handle()
             _report(session, exc)
             worst = ERROR
@@ -962,9 +964,7 @@ def serve(sock: socket.socket, spin_s: float = 0.0, profile: RequestProfile | No
         if logs and not session.logging_on:
             logs = [entry for entry in logs if entry[0] != OK]
         answered = profile.clock() if profile is not None else 0
-        polls = requests.will_poll()
-        if polls:
-            requests.announce_polling()  # before the reply: the library's next request may follow at once
+        polls = requests.poll_after_reply()
         replies.send(status, deferred, logs, payload, REPLY_WORKER_POLLS if polls else 0)
         requests.replied = True
         deferred = OK
